@@ -1,0 +1,52 @@
+"""Any BVH collection: contact joints found by name, a static root with one child dropped."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from nemf_core.adapters.base import DatasetAdapter
+from nemf_core.motion import Motion
+from nemf_core.motion_ops import drop_root
+from nemf_core.profile import ANKLE_CONTACT_HEIGHT, TOE_CONTACT_HEIGHT, SkeletonProfile
+
+_TOE = re.compile(r"toe", re.IGNORECASE)
+_ANKLE = re.compile(r"foot|ankle", re.IGNORECASE)
+
+
+def _is_static_root(motion: Motion) -> bool:
+    """A root that never moves or turns, with one child: a placeholder joint like ``joint_Root``."""
+    if len(motion.skeleton.children(0)) != 1 or motion.num_frames == 0:
+        return False
+    still = np.ptp(motion.root_positions, axis=0).max() < 1e-9
+    unrotated = np.abs(np.abs(motion.rotations[:, 0, 0]) - 1.0).max() < 1e-9
+    return bool(still and unrotated)
+
+
+class GenericBVHAdapter(DatasetAdapter):
+    """Centimetres and Y up by default; contact joints are those named like toe / foot / ankle."""
+
+    name = "generic"
+
+    def __init__(self, source_units: str = "cm", source_up_axis: str = "y"):
+        self.source_units = source_units
+        self.source_up_axis = source_up_axis
+
+    def prepare(self, motion: Motion) -> Motion:
+        if _is_static_root(motion):
+            motion = drop_root(motion)
+        return motion.to_units("m")
+
+    def profile(self, motion: Motion) -> SkeletonProfile:
+        names = motion.skeleton.names
+        joints, heights = [], []
+        for n in names:
+            if _TOE.search(n):
+                joints.append(n)
+                heights.append(TOE_CONTACT_HEIGHT)
+            elif _ANKLE.search(n):
+                joints.append(n)
+                heights.append(ANKLE_CONTACT_HEIGHT)
+        forward = (0.0, 0.0, 1.0) if self.source_up_axis == "y" else (0.0, 1.0, 0.0)
+        return SkeletonProfile(tuple(joints), tuple(heights), (0.0,) * len(joints), forward)

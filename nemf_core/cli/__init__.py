@@ -1,0 +1,24 @@
+"""The ``nemf`` command line. Each group of commands lives in its own module; this one assembles them."""
+
+from __future__ import annotations
+
+import typer
+
+from nemf_core.cli import convert, data
+
+app = typer.Typer(
+    name="nemf",
+    help="Neural Motion Fields: motion data, models and motion tasks on any BVH skeleton.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(data.app, name="data")
+app.command("convert")(convert.convert)
+
+
+def main() -> None:
+    app()
+
+
+__all__ = ["app", "main"]

@@ -1,0 +1,1 @@
+"""Datasets: reading BVH collections, splitting by file, building training arrays, statistics."""

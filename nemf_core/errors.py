@@ -1,0 +1,27 @@
+"""Exceptions raised at the library's boundary (files and JSON documents)."""
+
+
+class MotionFormatError(ValueError):
+    """A motion document or file is malformed.
+
+    ``where`` names the place: a line number for text files (``line``), or a field path such as
+    ``rotations[12][3]`` for JSON documents.
+    """
+
+    def __init__(self, message: str, *, line: int | None = None, field: str | None = None, source: str | None = None):
+        self.line = line
+        self.field = field
+        self.source = source
+        self.reason = message
+        where = []
+        if source:
+            where.append(str(source))
+        if line is not None:
+            where.append(f"line {line}")
+        if field:
+            where.append(field)
+        super().__init__(f"{', '.join(where)}: {message}" if where else message)
+
+
+class BVHError(MotionFormatError):
+    """A BVH file is malformed; ``line`` is the 1-based line number of the problem."""

@@ -1,0 +1,259 @@
+"""The JSON motion format that the command line and the service speak.
+
+```
+{"fps": 30, "joints": [J names], "units": "m", "rotation_format": "quat_wxyz",
+ "root_positions": [[x, y, z] x T], "rotations": [[[w, x, y, z] x J] x T],
+ "skeleton": {"parents": [J], "offsets": [[x, y, z] x J], "end_sites": [{"joint": name, "offset": [x, y, z]}],
+              "euler_orders": ["ZXY" x J], "up_axis": "y"},
+ "joint_translations": [[[x, y, z] x J] x T]}
+```
+
+Rotations are local (parent-relative); the root position is in world space, in ``units``, with the
+skeleton's up axis. ``skeleton`` is optional when the reader is given the skeleton (a model's); then
+``joints`` may list the skeleton's joints in any order. ``joint_translations`` appears only for motions
+whose non-root bones change length. Rotation formats: ``quat_wxyz`` (default), ``quat_xyzw``,
+``matrix`` (3x3 rows), ``6d`` (first two matrix rows), ``euler`` (with ``"euler_order": "ZXY"`` and
+``"angle_units": "deg"`` or ``"rad"``). Quaternions must have unit norm within ``QUAT_NORM_TOLERANCE``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nemf_core.errors import MotionFormatError
+from nemf_core.motion import Motion
+from nemf_core.rotations import euler_to_matrix, matrix_to_quat, matrix_to_sixd, quat_to_matrix, sixd_to_matrix
+from nemf_core.rotations.euler import VALID_ORDERS
+from nemf_core.skeleton import Skeleton, unit_factor
+
+ROTATION_FORMATS = {"quat_wxyz": (4,), "quat_xyzw": (4,), "matrix": (3, 3), "6d": (6,), "euler": (3,)}
+QUAT_NORM_TOLERANCE = 1e-3
+
+
+def _error(msg: str, field: str | None = None) -> MotionFormatError:
+    return MotionFormatError(msg, field=field)
+
+
+def numeric_array(value, shape: tuple, field: str) -> np.ndarray:
+    """A finite float64 array of ``shape`` (None entries match any size) from nested lists, or an error
+    naming the first offending element by its path (``field[3][1]``)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise _error(f"must be a nested list of numbers of shape {_shape_text(shape)}", field) from None
+    if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
+        raise _error(f"has shape {arr.shape}, expected {_shape_text(shape)}", field)
+    if not np.isfinite(arr).all():
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise _error("must be finite (no NaN or Infinity)", field + "".join(f"[{i}]" for i in bad))
+    return arr
+
+
+def _shape_text(shape: tuple) -> str:
+    return "(" + ", ".join("T" if s is None else str(s) for s in shape) + ")"
+
+
+def rotations_to_quat(values: np.ndarray, fmt: str, field: str, euler_order: str = "ZXY", degrees: bool = True) -> np.ndarray:
+    """Rotations (..., *format shape) in ``fmt`` -> unit wxyz quaternions (..., 4); errors name the element."""
+    if fmt in ("quat_wxyz", "quat_xyzw"):
+        q = values if fmt == "quat_wxyz" else values[..., [3, 0, 1, 2]]
+        norms = np.linalg.norm(q, axis=-1)
+        bad = np.argwhere(np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE)
+        if len(bad):
+            idx = "".join(f"[{int(i)}]" for i in bad[0])
+            n = float(norms[tuple(bad[0])])
+            what = "zero quaternion" if n < 1e-8 else f"quaternion has norm {n:.6g}, expected 1"
+            raise _error(what, field + idx)
+        return q / norms[..., None]
+    t = torch.from_numpy(values)
+    if fmt == "matrix":
+        R = t
+    elif fmt == "6d":
+        a, b = t[..., :3], t[..., 3:]
+        bad = torch.nonzero((a.norm(dim=-1) < 1e-6) | (torch.linalg.cross(a, b, dim=-1).norm(dim=-1) < 1e-6 * a.norm(dim=-1)))
+        if len(bad):
+            idx = "".join(f"[{int(i)}]" for i in bad[0])
+            raise _error("degenerate 6D rotation (a zero first half, or halves parallel)", field + idx)
+        R = sixd_to_matrix(t)
+    elif fmt == "euler":
+        R = euler_to_matrix(t, euler_order, degrees=degrees)
+    else:
+        raise _error(f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}", "rotation_format")
+    if fmt == "matrix":
+        err = (R @ R.transpose(-1, -2) - torch.eye(3, dtype=R.dtype)).abs().amax(dim=(-1, -2))
+        det = torch.linalg.det(R)
+        bad = torch.nonzero((err > 1e-3) | (det < 0))
+        if len(bad):
+            idx = "".join(f"[{int(i)}]" for i in bad[0])
+            raise _error("not a rotation matrix (must be orthonormal with determinant +1)", field + idx)
+    return matrix_to_quat(R).numpy()
+
+
+def quat_to_format(q: np.ndarray, fmt: str, euler_order: str = "ZXY") -> np.ndarray:
+    """Unit wxyz quaternions (..., 4) -> rotations in ``fmt`` (degrees for Euler)."""
+    if fmt == "quat_wxyz":
+        return q
+    if fmt == "quat_xyzw":
+        return q[..., [1, 2, 3, 0]]
+    R = quat_to_matrix(torch.from_numpy(q))
+    if fmt == "matrix":
+        return R.numpy()
+    if fmt == "6d":
+        return matrix_to_sixd(R).numpy()
+    if fmt == "euler":
+        from nemf_core.rotations import matrix_to_euler
+
+        return matrix_to_euler(R, euler_order, degrees=True).numpy()
+    raise ValueError(f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}")
+
+
+def _skeleton_from_doc(doc: dict, units: str) -> Skeleton:
+    names = doc["joints"]
+    block = doc["skeleton"]
+    if not isinstance(block, dict):
+        raise _error("must be an object", "skeleton")
+    J = len(names)
+    for key in ("parents", "offsets"):
+        if key not in block:
+            raise _error("is required in the skeleton block", f"skeleton.{key}")
+    offsets = numeric_array(block["offsets"], (J, 3), "skeleton.offsets")
+    ends = block.get("end_sites", [])
+    end_offsets = [numeric_array(e.get("offset"), (3,), f"skeleton.end_sites[{i}].offset") for i, e in enumerate(ends)]
+    try:
+        return Skeleton.from_dict(
+            {
+                "joints": names,
+                "parents": block["parents"],
+                "offsets": offsets,
+                "end_sites": [{"joint": e.get("joint"), "offset": o} for e, o in zip(ends, end_offsets)],
+                "euler_orders": block.get("euler_orders", ()),
+                "units": units,
+                "up_axis": block.get("up_axis", "y"),
+            }
+        )
+    except (ValueError, TypeError) as exc:
+        raise _error(str(exc), "skeleton") from None
+
+
+def from_dict(doc: dict, skeleton: Skeleton | None = None) -> Motion:
+    """Build a Motion from a parsed JSON motion document.
+
+    With ``skeleton`` given, the document's joints are matched to it by name (any order; all joints are
+    required) and its lengths are converted to the skeleton's units; a ``skeleton`` block in the
+    document is then ignored. Errors are MotionFormatError naming the field.
+    """
+    if not isinstance(doc, dict):
+        raise _error("a JSON motion must be an object")
+    for key in ("fps", "joints", "root_positions", "rotations"):
+        if key not in doc:
+            raise _error("is required", key)
+    fps = doc["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise _error(f"must be a positive number, got {fps!r}", "fps")
+    names = doc["joints"]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        raise _error("must be a non-empty list of joint names", "joints")
+    if len(set(names)) != len(names):
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        raise _error(f"duplicate joint names {dupes}", "joints")
+    units = doc.get("units", "m")
+    try:
+        unit_factor(units, "m")
+    except ValueError as exc:
+        raise _error(str(exc), "units") from None
+    fmt = doc.get("rotation_format", "quat_wxyz")
+    if fmt not in ROTATION_FORMATS:
+        raise _error(f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}", "rotation_format")
+    if fmt == "euler":
+        if doc.get("angle_units", "deg") not in ("deg", "rad"):
+            raise _error(f"must be 'deg' or 'rad', got {doc['angle_units']!r}", "angle_units")
+        if not isinstance(doc.get("euler_order", "ZXY"), str) or doc.get("euler_order", "ZXY").upper() not in VALID_ORDERS:
+            raise _error(f"must be an Euler order like 'ZXY', got {doc['euler_order']!r}", "euler_order")
+    J = len(names)
+    root = numeric_array(doc["root_positions"], (None, 3), "root_positions")
+    T = root.shape[0]
+    raw = numeric_array(doc["rotations"], (T, J, *ROTATION_FORMATS[fmt]), "rotations")
+    quats = rotations_to_quat(
+        raw, fmt, "rotations", doc.get("euler_order", "ZXY"), doc.get("angle_units", "deg") == "deg"
+    )
+    trans = None
+    if doc.get("joint_translations") is not None:
+        trans = numeric_array(doc["joint_translations"], (T, J, 3), "joint_translations")
+
+    if skeleton is None:
+        if "skeleton" not in doc:
+            raise _error("is required when no skeleton is given (parents and offsets)", "skeleton")
+        sk = _skeleton_from_doc(doc, units)
+        return Motion(skeleton=sk, rotations=quats, root_positions=root, fps=float(fps), joint_translations=trans)
+
+    unknown = [n for n in names if n not in skeleton.names]
+    if unknown:
+        raise _error(f"unknown joints {unknown}; the skeleton has {list(skeleton.names)}", "joints")
+    missing = [n for n in skeleton.names if n not in names]
+    if missing:
+        raise _error(f"missing joints {missing}", "joints")
+    order = [names.index(n) for n in skeleton.names]
+    k = unit_factor(units, skeleton.units)
+    return Motion(
+        skeleton=skeleton,
+        rotations=quats[:, order],
+        root_positions=root * k,
+        fps=float(fps),
+        joint_translations=None if trans is None else trans[:, order] * k,
+    )
+
+
+def to_dict(motion: Motion, rotation_format: str = "quat_wxyz", include_skeleton: bool = True, decimals: int | None = 7) -> dict:
+    """JSON-ready document for a motion (rotations local, root in world space, the skeleton's units)."""
+    sk = motion.skeleton
+
+    def rounded(a: np.ndarray):
+        return (np.round(a, decimals) if decimals is not None else a).tolist()
+
+    doc = {
+        "fps": motion.fps,
+        "joints": list(sk.names),
+        "units": sk.units,
+        "rotation_format": rotation_format,
+        "root_positions": rounded(motion.root_positions),
+        "rotations": rounded(quat_to_format(motion.rotations, rotation_format)),
+    }
+    if rotation_format == "euler":
+        doc["euler_order"], doc["angle_units"] = "ZXY", "deg"
+    if include_skeleton:
+        block = sk.to_dict()
+        doc["skeleton"] = {k: block[k] for k in ("parents", "offsets", "end_sites", "euler_orders", "up_axis")}
+    if motion.joint_translations is not None:
+        doc["joint_translations"] = rounded(motion.joint_translations)
+    return doc
+
+
+def loads(text: str, skeleton: Skeleton | None = None) -> Motion:
+    """Parse JSON motion text; invalid JSON names its line."""
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise MotionFormatError(f"invalid JSON: {exc.msg} (column {exc.colno})", line=exc.lineno) from None
+    return from_dict(doc, skeleton=skeleton)
+
+
+def _reject_constant(name: str):
+    raise MotionFormatError(f"{name} is not a valid number (numbers must be finite)")
+
+
+def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
+    """Read a JSON motion file."""
+    try:
+        return loads(Path(path).read_text(encoding="utf-8"), skeleton=skeleton)
+    except MotionFormatError as err:
+        raise MotionFormatError(err.reason, line=err.line, field=err.field, source=str(path)) from None
+
+
+def save(motion: Motion, path: str | Path, rotation_format: str = "quat_wxyz") -> None:
+    """Write a JSON motion file (compact, with the skeleton block)."""
+    Path(path).write_text(json.dumps(to_dict(motion, rotation_format)), encoding="utf-8")
