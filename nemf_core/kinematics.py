@@ -84,3 +84,14 @@ def motion_global_positions(motion: Motion, include_end_sites: bool = False) -> 
     if include_end_sites and sk.end_site_parents:
         P = torch.cat([P, end_site_positions(G, P, sk)], dim=-2)
     return P.numpy()
+
+
+def positions_from_global_rotations(global_rotmats: torch.Tensor, offsets: torch.Tensor, parents: tuple[int, ...] | list[int]) -> torch.Tensor:
+    """Joint positions (..., J, 3) from global rotations (..., J, 3, 3), the root at the origin:
+    p[j] = p[parent] + G[parent] @ offset[j]. Offsets (J, 3) in metres."""
+    offsets = offsets.to(global_rotmats)
+    pos = [global_rotmats.new_zeros(global_rotmats.shape[:-3] + (3,))]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        pos.append(pos[p] + (global_rotmats[..., p, :, :] @ offsets[j, :, None])[..., 0])
+    return torch.stack(pos, dim=-2)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nemf_core.rotations.euler import VALID_ORDERS
+from nemf_core.rotations.euler import TAIT_BRYAN_ORDERS
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,7 +54,7 @@ class Skeleton:
             raise ValueError(f"duplicate joint names: {dupes}")
         if len(self.parents) != J or len(self.euler_orders) != J:
             raise ValueError(f"names, parents and euler_orders need {J} entries each")
-        bad_orders = [o for o in self.euler_orders if o not in VALID_ORDERS]
+        bad_orders = [o for o in self.euler_orders if o not in TAIT_BRYAN_ORDERS]
         if bad_orders:
             raise ValueError(f"euler_orders must be Euler orders like 'ZXY', got {bad_orders}")
         if self.parents[0] != -1:

@@ -57,3 +57,36 @@ def stats(
     if plot is None:
         plot = path / "durations.png" if (path / "manifest.json").exists() else Path("durations.png")
     typer.echo(f"histogram: {plot_durations(seqs, plot)}")
+
+
+@app.command()
+def roundtrip(
+    source: Annotated[Path, typer.Argument(help="BVH folder, archive or file", exists=True)],
+    limit: Annotated[int, typer.Option(help="check at most this many files (0: all)")] = 0,
+) -> None:
+    """Convert every BVH file to JSON and back, and print the largest joint position error (file units)."""
+    from tqdm import tqdm
+
+    from nemf_core.data.sources import iter_bvh_files
+    from nemf_core.errors import MotionFormatError
+    from nemf_core.io.roundtrip import bvh_json_bvh_error
+
+    errors, failed = [], []
+    for i, f in enumerate(tqdm(iter_bvh_files(source), desc="round trip", unit=" files", mininterval=2.0)):
+        if limit and i >= limit:
+            break
+        try:
+            errors.append((bvh_json_bvh_error(f.data.decode("utf-8"), source=f.name), f.name))
+        except (MotionFormatError, UnicodeDecodeError, ValueError) as exc:
+            failed.append(f"{f.name}: {exc}")
+    for line in failed:
+        typer.echo(f"unreadable {line}", err=True)
+    if not errors:
+        typer.echo("no readable BVH files")
+        raise typer.Exit(1)
+    worst = max(errors)
+    values = [e for e, _ in errors]
+    typer.echo(
+        f"{len(errors)} files: BVH -> JSON -> BVH joint position error max {worst[0]:.3g} "
+        f"(in {worst[1]}), mean {sum(values) / len(values):.3g} file units; {len(failed)} unreadable"
+    )

@@ -242,7 +242,7 @@ def _raise_bad_value(lines: list[str], first: int, rows: list[list[str]]) -> Non
 
 def loads(text: str, units: str = "cm", up_axis: str = "y", source: str | None = None) -> Motion:
     """Parse BVH text into a Motion (see the module docstring for conventions)."""
-    lines = text.splitlines()
+    lines = text.removeprefix("\ufeff").splitlines()
     try:
         hier = _parse_hierarchy(lines)
         num_channels = sum(len(j.channels) for j in hier.joints)

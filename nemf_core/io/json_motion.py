@@ -43,15 +43,29 @@ def numeric_array(value, shape: tuple, field: str) -> np.ndarray:
     """A finite float64 array of ``shape`` (None entries match any size) from nested lists, or an error
     naming the first offending element by its path (``field[3][1]``)."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
     except (ValueError, TypeError):
-        raise _error(f"must be a nested list of numbers of shape {_shape_text(shape)}", field) from None
+        raw = None
+    if raw is None or raw.dtype.kind not in "iuf" or _has_bool(value):  # strings, booleans, ragged, objects
+        raise _error(f"must be a nested list of numbers of shape {_shape_text(shape)}", field)
+    arr = raw.astype(np.float64)
     if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
         raise _error(f"has shape {arr.shape}, expected {_shape_text(shape)}", field)
     if not np.isfinite(arr).all():
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise _error("must be finite (no NaN or Infinity)", field + "".join(f"[{i}]" for i in bad))
     return arr
+
+
+def _has_bool(value) -> bool:
+    """True if a nested list holds a boolean (numpy would silently read it as 0 or 1)."""
+    if isinstance(value, bool):
+        return True
+    if isinstance(value, (list, tuple)):
+        return any(_has_bool(v) for v in value) if value and isinstance(value[0], (list, tuple)) else any(
+            isinstance(v, bool) for v in value
+        )
+    return False
 
 
 def _shape_text(shape: tuple) -> str:
@@ -75,7 +89,8 @@ def rotations_to_quat(values: np.ndarray, fmt: str, field: str, euler_order: str
         R = t
     elif fmt == "6d":
         a, b = t[..., :3], t[..., 3:]
-        bad = torch.nonzero((a.norm(dim=-1) < 1e-6) | (torch.linalg.cross(a, b, dim=-1).norm(dim=-1) < 1e-6 * a.norm(dim=-1)))
+        parallel = torch.linalg.cross(a, b, dim=-1).norm(dim=-1) < 1e-6 * a.norm(dim=-1)
+        bad = torch.nonzero((a.norm(dim=-1) < 1e-6) | parallel)
         if len(bad):
             idx = "".join(f"[{int(i)}]" for i in bad[0])
             raise _error("degenerate 6D rotation (a zero first half, or halves parallel)", field + idx)
@@ -172,7 +187,8 @@ def from_dict(doc: dict, skeleton: Skeleton | None = None) -> Motion:
     if fmt == "euler":
         if doc.get("angle_units", "deg") not in ("deg", "rad"):
             raise _error(f"must be 'deg' or 'rad', got {doc['angle_units']!r}", "angle_units")
-        if not isinstance(doc.get("euler_order", "ZXY"), str) or doc.get("euler_order", "ZXY").upper() not in VALID_ORDERS:
+        order = doc.get("euler_order", "ZXY")
+        if not isinstance(order, str) or order.upper() not in VALID_ORDERS:
             raise _error(f"must be an Euler order like 'ZXY', got {doc['euler_order']!r}", "euler_order")
     J = len(names)
     root = numeric_array(doc["root_positions"], (None, 3), "root_positions")
@@ -250,6 +266,8 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
     """Read a JSON motion file."""
     try:
         return loads(Path(path).read_text(encoding="utf-8"), skeleton=skeleton)
+    except UnicodeDecodeError as exc:
+        raise MotionFormatError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", source=str(path)) from None
     except MotionFormatError as err:
         raise MotionFormatError(err.reason, line=err.line, field=err.field, source=str(path)) from None
 

@@ -1,0 +1,112 @@
+"""Typed model configurations. A config is saved inside every checkpoint, so the file alone rebuilds the model.
+
+Two named configs ship: ``paper`` (the sizes of the NeMF paper and supplement) and ``default`` (chosen by
+measurement to train well within about 90 minutes on a 2-core CPU; see README "Training").
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the NeMF networks (NEMF.md section 2).
+
+    Local encoder: skeleton-conv residual blocks, channels *per joint* after each block (the input has
+    15), temporal kernel ``encoder_kernel`` with stride 2, neighbour distance ``neighbour_distance``.
+    Root encoder: 1D-conv residual blocks with these channel counts, stride 2.
+    Decoder: ``decoder_layers`` Linear-LayerNorm-ReLU layers of ``decoder_width``; the local head reads
+    layer ``local_head_after`` and the last ``global_layers`` layers also see z_g.
+    GMP: skeleton-conv blocks (channels per joint, kernel ``gmp_kernel``, distance 1, stride 1), then
+    1D-conv blocks with ``gmp_conv_channels``.
+    """
+
+    clip_length: int = 128
+    fps: float = 30.0
+    z_local: int = 1024
+    z_global: int = 256
+    encoder_channels: tuple[int, ...] = (30, 60, 120, 240)
+    encoder_kernel: int = 4
+    neighbour_distance: int = 2
+    root_encoder_channels: tuple[int, ...] = (128, 256, 512, 512)
+    decoder_width: int = 1024
+    decoder_layers: int = 11
+    local_head_after: int = 8
+    global_layers: int = 3
+    pe_bands: int = 7
+    gmp_skeleton_channels: tuple[int, ...] = (30, 60, 120)
+    gmp_conv_channels: tuple[int, ...] = (512, 256, 256, 128)
+    gmp_kernel: int = 15
+
+    def __post_init__(self) -> None:
+        blocks = len(self.encoder_channels)
+        if self.clip_length % (2**blocks):
+            raise ValueError(f"clip_length {self.clip_length} must be divisible by 2^{blocks} (encoder strides)")
+        if len(self.root_encoder_channels) != blocks:
+            raise ValueError("root_encoder_channels needs one entry per local encoder block")
+        if not 1 <= self.local_head_after <= self.decoder_layers - self.global_layers:
+            raise ValueError("local_head_after must come before the layers that see z_g")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown model config fields {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimization settings (NEMF.md section 3)."""
+
+    epochs: int = 1000
+    batch_size: int = 16
+    lr: float = 1e-4
+    weight_decay: float = 1e-4
+    lambda_rot: float = 1.0
+    lambda_ori: float = 1.0
+    lambda_pos: float = 10.0
+    lambda_kl: float = 1e-5
+    kl_floor: float = 1e-7
+    kl_cycle_epochs: int = 50
+    kl_ramp_fraction: float = 0.5
+    gmp_lambda_vel: float = 1.0
+    gmp_lambda_trans: float = 1.0
+    gmp_lambda_height: float = 1.0
+    gmp_lambda_contact: float = 0.5
+    bf16: bool = False
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        return cls(**d)
+
+
+PAPER = ModelConfig()
+DEFAULT = ModelConfig(
+    z_local=256,
+    z_global=64,
+    encoder_channels=(24, 48, 96, 192),
+    root_encoder_channels=(64, 128, 256, 256),
+    decoder_width=384,
+    gmp_skeleton_channels=(24, 48, 64),
+    gmp_conv_channels=(256, 128, 128, 64),
+)
+
+MODEL_CONFIGS: dict[str, ModelConfig] = {"paper": PAPER, "default": DEFAULT}
+TRAIN_CONFIGS: dict[str, TrainConfig] = {"paper": TrainConfig(), "default": TrainConfig(epochs=150, bf16=False)}
+
+
+def model_config(name: str) -> ModelConfig:
+    try:
+        return MODEL_CONFIGS[name]
+    except KeyError:
+        raise ValueError(f"unknown model config {name!r}; known: {sorted(MODEL_CONFIGS)}") from None

@@ -1,0 +1,40 @@
+"""The generative NeMF: two encoders and the motion field, with the feature normalizer."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from nemf_core.model.config import ModelConfig
+from nemf_core.model.encoders import LocalEncoder, RootEncoder
+from nemf_core.model.field import MotionField, clip_times
+from nemf_core.model.normalizer import Normalizer
+
+
+class NeMFPrior(nn.Module):
+    """VAE over clips of ``cfg.clip_length`` frames.
+
+    encode: raw local features (B, L, J, 15) and root orientation (B, L, 6) -> (mu_l, logvar_l, mu_g, logvar_g).
+    decode: z_l (B, Zl), z_g (B, Zg) at times t (B, T) -> 6D global rotations (B, T, J, 6), pelvis frame,
+    and root orientation (B, T, 6).
+    """
+
+    def __init__(self, parents, cfg: ModelConfig, normalizer: Normalizer):
+        super().__init__()
+        self.cfg = cfg
+        self.normalizer = normalizer
+        self.local_encoder = LocalEncoder(parents, cfg)
+        self.root_encoder = RootEncoder(cfg)
+        self.field = MotionField(len(parents), cfg)
+
+    def encode(self, local: torch.Tensor, root_orientation: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        mu_l, logvar_l = self.local_encoder(self.normalizer.normalize("local", local))
+        mu_g, logvar_g = self.root_encoder(self.normalizer.normalize("root_orientation", root_orientation))
+        return mu_l, logvar_l, mu_g, logvar_g
+
+    def decode(self, z_local: torch.Tensor, z_global: torch.Tensor, t: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        if t is None:
+            t = clip_times(self.cfg.clip_length, self.cfg.clip_length, device=z_local.device)
+        if t.ndim == 1:
+            t = t.expand(z_local.shape[0], -1)
+        return self.field(t, z_local, z_global)
