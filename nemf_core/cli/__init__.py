@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from nemf_core.cli import convert, data
+from nemf_core.cli import bench, convert, data, info, train
 
 app = typer.Typer(
     name="nemf",
@@ -14,7 +14,10 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(data.app, name="data")
+app.add_typer(train.app, name="train")
+app.add_typer(bench.app, name="bench")
 app.command("convert")(convert.convert)
+app.command("info")(info.info)
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """Typed model configurations. A config is saved inside every checkpoint, so the file alone rebuilds the model.
 
-Two named configs ship: ``paper`` (the sizes of the NeMF paper and supplement) and ``default`` (chosen by
-measurement to train well within about 90 minutes on a 2-core CPU; see README "Training").
+Named configs: ``paper`` (the sizes of the NeMF paper and supplement) and ``default`` (chosen by
+measurement to train well within about 90 minutes on a 2-core CPU; see README "Training"), and ``tiny`` for tests.
 """
 
 from __future__ import annotations
@@ -94,15 +94,31 @@ PAPER = ModelConfig()
 DEFAULT = ModelConfig(
     z_local=256,
     z_global=64,
-    encoder_channels=(24, 48, 96, 192),
-    root_encoder_channels=(64, 128, 256, 256),
+    encoder_channels=(16, 32, 64, 128),
+    root_encoder_channels=(32, 64, 128, 128),
     decoder_width=384,
-    gmp_skeleton_channels=(24, 48, 64),
-    gmp_conv_channels=(256, 128, 128, 64),
+    gmp_skeleton_channels=(16, 32, 32),
+    gmp_conv_channels=(128, 128, 64, 64),
 )
 
-MODEL_CONFIGS: dict[str, ModelConfig] = {"paper": PAPER, "default": DEFAULT}
-TRAIN_CONFIGS: dict[str, TrainConfig] = {"paper": TrainConfig(), "default": TrainConfig(epochs=150, bf16=False)}
+TINY = ModelConfig(
+    z_local=16,
+    z_global=8,
+    encoder_channels=(4, 8, 8, 8),
+    root_encoder_channels=(8, 8, 8, 8),
+    decoder_width=32,
+    gmp_skeleton_channels=(4, 4, 4),
+    gmp_conv_channels=(16, 16, 16, 16),
+    gmp_kernel=5,
+)
+"""For tests and smoke runs only: trains in seconds, learns little."""
+
+MODEL_CONFIGS: dict[str, ModelConfig] = {"paper": PAPER, "default": DEFAULT, "tiny": TINY}
+TRAIN_CONFIGS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(),
+    "default": TrainConfig(epochs=150, bf16=True),
+    "tiny": TrainConfig(epochs=2, batch_size=4),
+}
 
 
 def model_config(name: str) -> ModelConfig:

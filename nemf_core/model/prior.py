@@ -27,6 +27,19 @@ class NeMFPrior(nn.Module):
         self.root_encoder = RootEncoder(cfg)
         self.field = MotionField(len(parents), cfg)
 
+    def forward(self, local: torch.Tensor, root_orientation: torch.Tensor, sample: bool = True) -> tuple[torch.Tensor, ...]:
+        """Encode, draw z (the means when ``sample`` is False) and decode at the clip's frames.
+
+        Returns (rot6 (B, L, J, 6), root6 (B, L, 6), mu_l, logvar_l, mu_g, logvar_g).
+        """
+        mu_l, logvar_l, mu_g, logvar_g = self.encode(local, root_orientation)
+        z_l, z_g = mu_l, mu_g
+        if sample:
+            z_l = mu_l + torch.randn_like(mu_l) * (0.5 * logvar_l).exp()
+            z_g = mu_g + torch.randn_like(mu_g) * (0.5 * logvar_g).exp()
+        rot6, root6 = self.decode(z_l, z_g)
+        return rot6, root6, mu_l, logvar_l, mu_g, logvar_g
+
     def encode(self, local: torch.Tensor, root_orientation: torch.Tensor) -> tuple[torch.Tensor, ...]:
         mu_l, logvar_l = self.local_encoder(self.normalizer.normalize("local", local))
         mu_g, logvar_g = self.root_encoder(self.normalizer.normalize("root_orientation", root_orientation))

@@ -1,0 +1,61 @@
+"""``nemf bench ...``: benchmarks that print the figures quoted in the README and issue notes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(help="Measure quality and speed (BENCHMARKS.md).", no_args_is_help=True)
+
+DataOpt = Annotated[Path, typer.Option(help="dataset folder from `nemf data build`", exists=True, file_okay=False)]
+
+
+@app.command("train-speed")
+def train_speed(
+    data: DataOpt = Path("cache/bandai"),
+    configs: Annotated[str, typer.Option(help="comma-separated model configs")] = "default,paper",
+    steps: Annotated[int, typer.Option(help="timed steps per case (after one warm-up)")] = 5,
+    threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
+) -> None:
+    """Clips per second of a full training step (batch 16), float32 and bf16, prior and GMP."""
+    import torch
+
+    from nemf_core.bench.train_speed import measure_training_speed
+    from nemf_core.data.dataset import DatasetFolder
+
+    if threads:
+        torch.set_num_threads(threads)
+    ds = DatasetFolder(data)
+    typer.echo(f"{'config':8} {'network':7} {'precision':9} {'params (M)':>10} {'s/step':>8} {'clips/s':>8}")
+    for config in configs.split(","):
+        for kind in ("prior", "gmp"):
+            rows = [measure_training_speed(ds, config, kind, bf16, steps) for bf16 in (False, True)]
+            for r in rows:
+                typer.echo(f"{r['config']:8} {r['network']:7} {r['precision']:9} {r['params_M']:10.2f} {r['s_per_step']:8.3f} {r['clips_per_s']:8.1f}")
+            typer.echo(f"{'':8} {kind:7} bf16 speed-up x{rows[0]['s_per_step'] / rows[1]['s_per_step']:.2f}")
+
+
+@app.command()
+def recon(
+    data: DataOpt = Path("cache/bandai"),
+    checkpoint: Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")] = None,
+    split: Annotated[str, typer.Option(help="train, val or test")] = "test",
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+) -> None:
+    """Reconstruction errors through the encoder alone on a split's 128-frame clips (BENCHMARKS.md section 3)."""
+    from nemf_core.bench.recon import benchmark_reconstruction
+    from nemf_core.checkpoint import load_checkpoint
+    from nemf_core.data.dataset import DatasetFolder
+
+    model = load_checkpoint(checkpoint, parts=("prior", "gmp"))
+    res = benchmark_reconstruction(model, DatasetFolder(data), split)
+    if as_json:
+        typer.echo(json.dumps(res))
+        return
+    typer.echo(f"reconstruction, encoder only, {res['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps")
+    typer.echo("| rotation (deg) | position (cm) | root orientation (deg) | translation (cm) |")
+    typer.echo("|---|---|---|---|")
+    typer.echo(f"| {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} | {res.get('translation_cm', float('nan')):.2f} |")

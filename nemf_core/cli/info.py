@@ -1,0 +1,26 @@
+"""``nemf info``: a checkpoint's metadata as JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def info(
+    checkpoint: Annotated[Path | None, typer.Option(help="checkpoint file (default: the bundled model)")] = None,
+    stats: Annotated[bool, typer.Option("--stats/--no-stats", help="include the normalization statistics")] = False,
+) -> None:
+    """Print a checkpoint's metadata (config, skeleton, data provenance and license, metrics) as JSON."""
+    from nemf_core.checkpoint import DEFAULT_CHECKPOINT, CheckpointError, read_metadata
+
+    try:
+        meta = read_metadata(checkpoint or DEFAULT_CHECKPOINT)
+    except CheckpointError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if not stats:
+        meta = {k: v for k, v in meta.items() if k != "stats"}
+    typer.echo(json.dumps({"path": str(checkpoint or DEFAULT_CHECKPOINT), **meta}, indent=2))

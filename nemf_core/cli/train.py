@@ -1,0 +1,108 @@
+"""``nemf train prior|gmp|bundle``: train the NeMF networks on a built dataset and bundle a checkpoint."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(help="Train the NeMF prior and global motion predictor.", no_args_is_help=True)
+
+ConfigOpt = Annotated[str, typer.Option("--config", help="model config: default (CPU-sized) or paper")]
+DataOpt = Annotated[Path, typer.Option(help="dataset folder from `nemf data build`", exists=True, file_okay=False)]
+OutOpt = Annotated[Path, typer.Option(help="run folder (re-running resumes from its state.pt)")]
+EpochsOpt = Annotated[int | None, typer.Option(help="total epochs (default: the config's)")]
+Bf16Opt = Annotated[bool | None, typer.Option("--bf16/--no-bf16", help="bfloat16 autocast (default: the config's)")]
+DeviceOpt = Annotated[str, typer.Option(help="cpu, cuda or cuda:N")]
+MinutesOpt = Annotated[float | None, typer.Option(help="stop after this many minutes (resumable)")]
+SeedOpt = Annotated[int | None, typer.Option(help="random seed (default: the config's)")]
+ThreadsOpt = Annotated[int | None, typer.Option(help="torch CPU threads")]
+LrOpt = Annotated[float | None, typer.Option(help="learning rate (default: the config's)")]
+SetOpt = Annotated[list[str] | None, typer.Option("--set", help="override a model config field, e.g. --set decoder_width=256 (JSON values)")]
+
+
+def _model_config(name: str, overrides: list[str] | None):
+    from nemf_core.model.config import ModelConfig, model_config
+
+    cfg = model_config(name).to_dict()
+    for item in overrides or []:
+        key, sep, value = item.partition("=")
+        if not sep or key not in cfg:
+            raise typer.BadParameter(f"{item!r}: expected FIELD=VALUE with FIELD one of {sorted(cfg)}", param_hint="--set")
+        cfg[key] = json.loads(value)
+    return ModelConfig.from_dict(cfg)
+
+
+def _run(kind, config, data, out, epochs, bf16, device, max_minutes, seed, threads, lr, overrides) -> None:
+    import torch
+
+    from nemf_core.model.config import TRAIN_CONFIGS
+    from nemf_core.training.trainer import Run, train
+
+    if threads:
+        torch.set_num_threads(threads)
+    tcfg = TRAIN_CONFIGS[config]
+    changes = {k: v for k, v in dict(epochs=epochs, bf16=bf16, seed=seed, lr=lr).items() if v is not None}
+    tcfg = replace(tcfg, **changes)
+    try:
+        summary = train(Run(kind, data, out, _model_config(config, overrides), tcfg, device=device, max_minutes=max_minutes))
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(json.dumps({k: summary[k] for k in ("kind", "resumed_from", "epochs_done", "best_val")}))
+
+
+@app.command()
+def prior(config: ConfigOpt = "default", data: DataOpt = Path("cache/bandai"), out: OutOpt = Path("runs/prior"),
+          epochs: EpochsOpt = None, bf16: Bf16Opt = None, device: DeviceOpt = "cpu", max_minutes: MinutesOpt = None,
+          seed: SeedOpt = None, threads: ThreadsOpt = None, lr: LrOpt = None, overrides: SetOpt = None) -> None:
+    """Train the VAE (encoders and motion field)."""
+    _run("prior", config, data, out, epochs, bf16, device, max_minutes, seed, threads, lr, overrides)
+
+
+@app.command()
+def gmp(config: ConfigOpt = "default", data: DataOpt = Path("cache/bandai"), out: OutOpt = Path("runs/gmp"),
+        epochs: EpochsOpt = None, bf16: Bf16Opt = None, device: DeviceOpt = "cpu", max_minutes: MinutesOpt = None,
+        seed: SeedOpt = None, threads: ThreadsOpt = None, lr: LrOpt = None, overrides: SetOpt = None) -> None:
+    """Train the global motion predictor (root velocity, height, contacts from local motion)."""
+    _run("gmp", config, data, out, epochs, bf16, device, max_minutes, seed, threads, lr, overrides)
+
+
+@app.command()
+def bundle(
+    prior_ckpt: Annotated[Path, typer.Option("--prior", help="best.safetensors of a prior run", exists=True)],
+    gmp_ckpt: Annotated[Path, typer.Option("--gmp", help="best.safetensors of a GMP run", exists=True)],
+    out: Annotated[Path, typer.Option(help="checkpoint to write")],
+    half: Annotated[bool, typer.Option("--half/--full", help="store weights as float16 (half the size)")] = False,
+) -> None:
+    """Combine a prior and a GMP trained on the same dataset into one checkpoint."""
+    from nemf_core.checkpoint import CheckpointError, bundle_checkpoints
+
+    try:
+        path = bundle_checkpoints(prior_ckpt, gmp_ckpt, out, half=half)
+    except CheckpointError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+
+
+@app.command("all")
+def train_all(
+    data: DataOpt,
+    out: OutOpt = Path("runs/model"),
+    config: ConfigOpt = "default",
+    epochs: EpochsOpt = None,
+    bf16: Bf16Opt = None,
+    device: DeviceOpt = "cpu",
+    max_minutes: Annotated[float | None, typer.Option(help="minutes for each of the two networks")] = None,
+    seed: SeedOpt = None,
+    threads: ThreadsOpt = None,
+    overrides: SetOpt = None,
+) -> None:
+    """Train the prior, then the GMP, then bundle them into OUT/model.safetensors (one command for new data)."""
+    _run("prior", config, data, out / "prior", epochs, bf16, device, max_minutes, seed, threads, None, overrides)
+    _run("gmp", config, data, out / "gmp", epochs, bf16, device, max_minutes, seed, threads, None, overrides)
+    bundle(out / "prior" / "best.safetensors", out / "gmp" / "best.safetensors", out / "model.safetensors", half=False)

@@ -1,0 +1,1 @@
+"""Training the NeMF prior and the global motion predictor on a dataset built by ``nemf data build``."""
