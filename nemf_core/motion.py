@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,15 +67,8 @@ class Motion:
         return self.joint_translations
 
     def replace(self, **changes) -> Motion:
-        fields = dict(
-            skeleton=self.skeleton,
-            rotations=self.rotations,
-            root_positions=self.root_positions,
-            fps=self.fps,
-            joint_translations=self.joint_translations,
-        )
-        fields.update(changes)
-        return Motion(**fields)
+        """A copy with some fields changed (validated like a new one)."""
+        return dataclasses.replace(self, **changes)
 
     def frames(self, start: int, stop: int) -> Motion:
         """Frames ``[start, stop)`` as a new motion."""

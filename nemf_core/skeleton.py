@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,18 +94,8 @@ class Skeleton:
         return self.replace(offsets=self.offsets * factor, end_sites=self.end_sites * factor, units=units)
 
     def replace(self, **changes) -> Skeleton:
-        fields = dict(
-            names=self.names,
-            parents=self.parents,
-            offsets=self.offsets,
-            end_site_parents=self.end_site_parents,
-            end_sites=self.end_sites,
-            euler_orders=self.euler_orders,
-            units=self.units,
-            up_axis=self.up_axis,
-        )
-        fields.update(changes)
-        return Skeleton(**fields)
+        """A copy with some fields changed (validated like a new one)."""
+        return dataclasses.replace(self, **changes)
 
     def same_topology(self, other: Skeleton) -> bool:
         """True when both have the same joint names in the same order with the same parents."""

@@ -44,3 +44,31 @@ def bandai_bvh_texts(bandai_data: Path) -> list[str]:
     if not texts:
         pytest.skip(f"no .bvh files in {bandai_data / ARCHIVE_NAME}")
     return texts
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """A dataset folder built from the synthetic corpus (21 training clips, 1 validation clip)."""
+    from nemf_core.data.build import BuildConfig, build_dataset
+    from tests.data.corpus import write_corpus
+
+    root = tmp_path_factory.mktemp("tiny")
+    corpus = write_corpus(root / "corpus", bad=False)
+    build_dataset(corpus, root / "data", BuildConfig(jobs=1), progress=False)
+    return root / "data"
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tiny_dataset, tmp_path_factory):
+    """A prior and GMP of the ``tiny`` config trained one epoch on ``tiny_dataset``, bundled."""
+    from dataclasses import replace
+
+    from nemf_core.checkpoint import bundle_checkpoints
+    from nemf_core.model.config import TINY, TRAIN_CONFIGS
+    from nemf_core.training.trainer import Run, train
+
+    out = tmp_path_factory.mktemp("tiny_model")
+    cfg = replace(TRAIN_CONFIGS["tiny"], epochs=1)
+    for kind in ("prior", "gmp"):
+        train(Run(kind, tiny_dataset, out / kind, TINY, cfg, progress=False))
+    return bundle_checkpoints(out / "prior" / "best.safetensors", out / "gmp" / "best.safetensors", out / "model.safetensors")

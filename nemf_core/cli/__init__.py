@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from nemf_core.cli import bench, convert, data, info, train
+from nemf_core.cli import bench, convert, data, info, tasks, train
 
 app = typer.Typer(
     name="nemf",
@@ -18,6 +18,7 @@ app.add_typer(train.app, name="train")
 app.add_typer(bench.app, name="bench")
 app.command("convert")(convert.convert)
 app.command("info")(info.info)
+app.command("reconstruct")(tasks.reconstruct)
 
 
 def main() -> None:

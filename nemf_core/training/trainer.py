@@ -198,6 +198,8 @@ def train(run: Run) -> dict:
         torch.set_rng_state(state["torch_rng"])
         start_epoch, best = int(state["epoch"]), float(state["best"])
         rows = [dict(zip(state["log_keys"], map(float, r))) for r in state["log_rows"].tolist()]
+        for r in rows:
+            r["epoch"] = int(r["epoch"])
     net = DistributedDataParallel(module) if world > 1 else module
     step = _Step(run, dataset, net)
     eval_step = _Step(run, dataset, module)

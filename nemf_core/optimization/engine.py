@@ -1,0 +1,104 @@
+"""The optimization loop: Adam on (z_l, z_g) of a frozen model against masked targets.
+
+Energy (training weights): lambda_rot * geodesic(global joint rotations, pelvis frame) + lambda_ori *
+geodesic(root orientation) + lambda_pos * L1(pelvis-frame FK positions) + lambda_trans * L1(root
+translation), each averaged over the observed entries. Learning rate 0.1, multiplied by 0.7 at one and two
+thirds of the iterations (0.1 -> 0.07 -> 0.049 over 600 iterations, as in the paper).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+
+from nemf_core.checkpoint import NeMFModel
+from nemf_core.features import pelvis_frame_kinematics
+from nemf_core.kinematics import positions_from_global_rotations
+from nemf_core.optimization.targets import Targets
+from nemf_core.rotations import geodesic_distance
+from nemf_core.synthesis import decode_tensors
+
+ProgressCallback = Callable[[int, int, float], None]
+"""Called as ``callback(iteration, total, loss)`` after every iteration (1-based)."""
+
+
+@dataclass(frozen=True)
+class TTOConfig:
+    iterations: int = 600
+    lr: float = 0.1
+    decay: float = 0.7
+    lambda_rot: float = 1.0
+    lambda_ori: float = 1.0
+    lambda_pos: float = 10.0
+    lambda_trans: float = 1.0
+    bf16: bool = False
+    seed: int = 0
+
+
+@dataclass
+class OptimizationResult:
+    z_local: torch.Tensor
+    z_global: torch.Tensor
+    iterations: int
+    cancelled: bool
+    losses: list[float] = field(default_factory=list)
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    return (x * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+def energy(model: NeMFModel, z_local: torch.Tensor, z_global: torch.Tensor, targets: Targets, cfg: TTOConfig) -> torch.Tensor:
+    """The TTO energy (a scalar) of latents against targets."""
+    sk = model.skeleton
+    offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
+    start = targets.root_positions[:, 0]
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+        local_R, root = decode_tensors(model, z_local, z_global, start=start)
+    local_R, root = local_R.float(), root.float()
+    G, P = pelvis_frame_kinematics(local_R, offsets, sk.parents)
+    G_t, P_t = targets.pelvis_frame(offsets, sk.parents)
+    jm = targets.joint_mask
+    rot = _masked_mean(geodesic_distance(G[..., 1:, :, :], G_t[..., 1:, :, :]), jm[..., 1:])
+    ori = _masked_mean(geodesic_distance(local_R[..., 0, :, :], targets.local_rotmats[..., 0, :, :]), jm[..., 0])
+    pos_mask = jm[..., None].expand_as(P)
+    pos = _masked_mean((P - P_t).abs(), pos_mask)
+    trans = _masked_mean((root - targets.root_positions).abs(), targets.root_mask[..., None].expand_as(root))
+    return cfg.lambda_rot * rot + cfg.lambda_ori * ori + cfg.lambda_pos * pos + cfg.lambda_trans * trans
+
+
+def optimize_latents(
+    model: NeMFModel,
+    targets: Targets,
+    z_local: torch.Tensor,
+    z_global: torch.Tensor,
+    cfg: TTOConfig = TTOConfig(),
+    callback: ProgressCallback | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> OptimizationResult:
+    """Fit (z_l, z_g) of a frozen model to ``targets``, starting from the given latents (B, Z).
+
+    Cancellation is cooperative: ``should_stop()`` is checked before every iteration, and the latents
+    reached so far are returned with ``cancelled=True``.
+    """
+    torch.manual_seed(cfg.seed)
+    zl = z_local.detach().clone().requires_grad_(True)
+    zg = z_global.detach().clone().requires_grad_(True)
+    opt = torch.optim.Adam([zl, zg], lr=cfg.lr)
+    milestones = sorted({max(1, round(cfg.iterations * k / 3)) for k in (1, 2)})
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=milestones, gamma=cfg.decay)
+    losses: list[float] = []
+    for it in range(cfg.iterations):
+        if should_stop is not None and should_stop():
+            return OptimizationResult(zl.detach(), zg.detach(), it, True, losses)
+        loss = energy(model, zl, zg, targets, cfg)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if callback is not None:
+            callback(it + 1, cfg.iterations, losses[-1])
+    return OptimizationResult(zl.detach(), zg.detach(), cfg.iterations, False, losses)

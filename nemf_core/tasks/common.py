@@ -1,0 +1,94 @@
+"""Shared steps of the tasks: bring a motion onto the model's skeleton and frame, encode, and back."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from nemf_core.adapters import ADAPTERS, get_adapter
+from nemf_core.checkpoint import NeMFModel
+from nemf_core.features import compute_features
+from nemf_core.motion import Motion
+from nemf_core.motion_ops import face_forward, resample
+from nemf_core.rotations import matrix_to_quat, quat_multiply, quat_to_matrix
+
+
+class TaskInputError(ValueError):
+    """A task's input motion or options cannot be used with this model."""
+
+
+@dataclass
+class Canonical:
+    """A motion prepared for the model: metres, model fps, facing forward at frame 0.
+
+    ``R`` (3, 3) and ``shift`` (3,) map world to canonical: ``canonical = R @ (world + shift)``.
+    ``units`` is what the caller's motion used, to convert results back.
+    """
+
+    motion: Motion
+    R: np.ndarray
+    shift: np.ndarray
+    units: str
+
+
+def to_model_skeleton(model: NeMFModel, motion: Motion) -> Motion:
+    """The motion on the model's skeleton: as is, or through the training data's adapter (which, for
+    the Bandai data, drops ``joint_Root``). Raises SkeletonMismatchError otherwise."""
+    if motion.skeleton.names != model.skeleton.names:
+        adapter = model.metadata.get("data", {}).get("adapter")
+        if adapter in ADAPTERS:
+            try:
+                prepared = get_adapter(adapter).prepare(motion)
+            except ValueError:
+                prepared = motion
+            if prepared.skeleton.names == model.skeleton.names:
+                return prepared
+    model.check_skeleton(motion.skeleton)
+    return motion
+
+
+def canonicalize(model: NeMFModel, motion: Motion) -> Canonical:
+    units = motion.skeleton.units
+    m = to_model_skeleton(model, motion).to_units("m")
+    if m.joint_translations is not None:
+        raise TaskInputError("the motion animates bone lengths (non-root position channels); NeMF needs rigid bones")
+    m = resample(m, model.fps)
+    canon, R, shift = face_forward(m, np.asarray(model.profile.root_forward))
+    return Canonical(canon, R, shift, units)
+
+
+def uncanonicalize(c: Canonical, motion: Motion) -> Motion:
+    """A canonical-frame result back into the caller's world frame and units."""
+    R = torch.from_numpy(c.R)
+    q_inv = matrix_to_quat(R.T).expand(motion.num_frames, 4)
+    rotations = motion.rotations.copy()
+    rotations[:, 0] = quat_multiply(q_inv, torch.from_numpy(rotations[:, 0])).numpy()
+    root = motion.root_positions @ c.R - c.shift
+    return motion.replace(rotations=rotations, root_positions=root).to_units(c.units)
+
+
+def motion_tensors(motion: Motion) -> tuple[torch.Tensor, torch.Tensor]:
+    """(local rotmats (1, T, J, 3, 3), root positions (1, T, 3)) float32 of a metre-unit motion."""
+    R = quat_to_matrix(torch.from_numpy(motion.rotations)).float()[None]
+    return R, torch.from_numpy(motion.root_positions).float()[None]
+
+
+def pad_to_clip(x: torch.Tensor, length: int) -> torch.Tensor:
+    """Repeat the last frame (dim 1) so that T reaches ``length``; (B, T, ...) -> (B, length, ...)."""
+    T = x.shape[1]
+    if T > length:
+        raise TaskInputError(f"the motion has {T} frames at the model's rate; at most {length} are supported")
+    if T == length:
+        return x
+    return torch.cat([x, x[:, -1:].expand(-1, length - T, *x.shape[2:])], dim=1)
+
+
+def encode(model: NeMFModel, local_R: torch.Tensor, root: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Latent means (z_l, z_g) of clips (B, L, J, 3, 3), (B, L, 3) of the model's clip length."""
+    sk = model.skeleton
+    feats = compute_features(local_R, root, sk, model.profile, model.fps)
+    with torch.no_grad():
+        mu_l, _, mu_g, _ = model.prior.encode(feats.local, feats.root_orientation)
+    return mu_l, mu_g
