@@ -19,6 +19,7 @@ app.add_typer(bench.app, name="bench")
 app.command("convert")(convert.convert)
 app.command("info")(info.info)
 app.command("reconstruct")(tasks.reconstruct)
+app.command("inbetween")(tasks.inbetween)
 
 
 def main() -> None:

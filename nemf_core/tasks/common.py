@@ -92,3 +92,15 @@ def encode(model: NeMFModel, local_R: torch.Tensor, root: torch.Tensor) -> tuple
     with torch.no_grad():
         mu_l, _, mu_g, _ = model.prior.encode(feats.local, feats.root_orientation)
     return mu_l, mu_g
+
+
+def mean_pose(model: NeMFModel) -> np.ndarray:
+    """(J, 4) local quaternions of the training data's mean pose (from the normalization statistics of
+    the pelvis-frame 6D rotations), the root unrotated: a neutral fill for joints nobody specified."""
+    from nemf_core.features import ROTATION, local_rotations_from_global
+    from nemf_core.rotations import sixd_to_matrix
+
+    mean = model.normalizer.local_mean[:, ROTATION].double()
+    G = sixd_to_matrix(mean)
+    G[0] = torch.eye(3, dtype=G.dtype)
+    return matrix_to_quat(local_rotations_from_global(G, model.skeleton.parents)).numpy()

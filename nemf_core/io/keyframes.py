@@ -1,0 +1,148 @@
+"""The keyframe JSON format for in-betweening.
+
+```
+{"fps": 30, "length": T, "joints": [J names], "units": "m", "rotation_format": "quat_wxyz",
+ "keyframes": [{"frame": i, "root_position": [x, y, z], "rotations": [[w, x, y, z] x J]}, ...]}
+```
+
+Rotations are local (parent-relative) as in the JSON motion format; root positions are world space in
+``units``. A keyframe may give ``rotations`` as an object keyed by joint name with only some joints, or
+omit ``rotations`` (root only) or ``root_position`` (pose only). Frames are 0-based, strictly increasing
+and inside ``[0, length)``. ``rotation_format`` may be any of the JSON motion format's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from nemf_core.errors import MotionFormatError
+from nemf_core.io.json_motion import ROTATION_FORMATS, numeric_array, rotations_to_quat
+from nemf_core.skeleton import Skeleton, unit_factor
+
+
+@dataclass(frozen=True)
+class Keyframes:
+    """Keyframes on a skeleton, in its units (``units`` remembers the document's, for the result).
+
+    frames: (K,) strictly increasing frame indices. rotations: (K, J, 4) wxyz local quaternions where
+    given; rotation_mask: (K, J) True where given. root_positions: (K, 3); root_mask: (K,).
+    """
+
+    skeleton: Skeleton
+    fps: float
+    length: int
+    frames: np.ndarray
+    rotations: np.ndarray
+    rotation_mask: np.ndarray
+    root_positions: np.ndarray
+    root_mask: np.ndarray
+    units: str = "m"
+
+
+def _err(msg: str, field: str) -> MotionFormatError:
+    return MotionFormatError(msg, field=field)
+
+
+def _positive_number(doc: dict, key: str) -> float:
+    v = doc.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise _err(f"must be a positive number, got {v!r}", key)
+    return float(v)
+
+
+def from_dict(doc: dict, skeleton: Skeleton, max_length: int | None = None, max_keyframes: int | None = None) -> Keyframes:
+    """Validate a keyframe document against the model's skeleton; errors name the field."""
+    if not isinstance(doc, dict):
+        raise _err("a keyframe document must be an object", "$")
+    fps = _positive_number(doc, "fps")
+    length = doc.get("length")
+    if isinstance(length, bool) or not isinstance(length, int) or length < 1:
+        raise _err(f"must be a positive integer number of frames, got {length!r}", "length")
+    if max_length is not None and length > max_length:
+        raise _err(f"{length} frames is more than the {max_length} this model supports", "length")
+    names = doc.get("joints", list(skeleton.names))
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise _err("must be a list of joint names", "joints")
+    unknown = [n for n in names if n not in skeleton.names]
+    if unknown:
+        raise _err(f"unknown joints {unknown}; the model's skeleton has {list(skeleton.names)}", "joints")
+    if len(set(names)) != len(names):
+        raise _err("duplicate joint names", "joints")
+    units = doc.get("units", "m")
+    try:
+        k = unit_factor(units, skeleton.units)
+    except ValueError as exc:
+        raise _err(str(exc), "units") from None
+    fmt = doc.get("rotation_format", "quat_wxyz")
+    if fmt not in ROTATION_FORMATS:
+        raise _err(f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}", "rotation_format")
+    shape = ROTATION_FORMATS[fmt]
+    kfs = doc.get("keyframes")
+    if not isinstance(kfs, list) or not kfs:
+        raise _err("must be a non-empty list of keyframes", "keyframes")
+    if max_keyframes is not None and len(kfs) > max_keyframes:
+        raise _err(f"{len(kfs)} keyframes is more than the limit of {max_keyframes}", "keyframes")
+    J = skeleton.num_joints
+    K = len(kfs)
+    frames = np.zeros(K, dtype=np.int64)
+    rotations = np.zeros((K, J, 4))
+    rotations[..., 0] = 1.0
+    rot_mask = np.zeros((K, J), dtype=bool)
+    roots = np.zeros((K, 3))
+    root_mask = np.zeros(K, dtype=bool)
+    euler = (doc.get("euler_order", "ZXY"), doc.get("angle_units", "deg") == "deg")
+    for i, kf in enumerate(kfs):
+        where = f"keyframes[{i}]"
+        if not isinstance(kf, dict):
+            raise _err("must be an object", where)
+        frame = kf.get("frame")
+        if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < length:
+            raise _err(f"must be an integer frame in [0, {length}), got {frame!r}", f"{where}.frame")
+        if i and frame <= frames[i - 1]:
+            raise _err(f"frame {frame} does not come after the previous keyframe's {frames[i - 1]}; keyframes must be sorted and unique", f"{where}.frame")
+        frames[i] = frame
+        if "root_position" in kf:
+            roots[i] = numeric_array(kf["root_position"], (3,), f"{where}.root_position") * k
+            root_mask[i] = True
+        if "rotations" in kf:
+            rots = kf["rotations"]
+            if isinstance(rots, dict):
+                bad = [n for n in rots if n not in skeleton.names]
+                if bad:
+                    raise _err(f"unknown joints {bad}", f"{where}.rotations")
+                given = list(rots)
+                values = [numeric_array(rots[n], shape, f"{where}.rotations.{n}") for n in given]
+                raw = np.stack(values) if values else np.zeros((0, *shape))
+            else:
+                given = names
+                raw = numeric_array(rots, (len(names), *shape), f"{where}.rotations")
+            if len(given):
+                q = rotations_to_quat(raw, fmt, f"{where}.rotations", *euler)
+                idx = [skeleton.index(n) for n in given]
+                rotations[i, idx] = q
+                rot_mask[i, idx] = True
+        if "root_position" not in kf and "rotations" not in kf:
+            raise _err("needs root_position, rotations or both", where)
+    return Keyframes(skeleton, fps, length, frames, rotations, rot_mask, roots, root_mask, units)
+
+
+def loads(text: str, skeleton: Skeleton, **limits) -> Keyframes:
+    try:
+        doc = json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(MotionFormatError(f"{c} is not a valid number")))
+    except json.JSONDecodeError as exc:
+        raise MotionFormatError(f"invalid JSON: {exc.msg} (column {exc.colno})", line=exc.lineno) from None
+    return from_dict(doc, skeleton, **limits)
+
+
+def load(path: str | Path, skeleton: Skeleton, **limits) -> Keyframes:
+    try:
+        return loads(Path(path).read_text(encoding="utf-8"), skeleton, **limits)
+    except UnicodeDecodeError as exc:
+        raise MotionFormatError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", source=str(path)) from None
+    except MotionFormatError as err:
+        raise MotionFormatError(err.reason, line=err.line, field=err.field, source=str(path)) from None

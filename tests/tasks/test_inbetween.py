@@ -1,0 +1,124 @@
+import numpy as np
+import pytest
+import torch
+
+from nemf_core.checkpoint import load_checkpoint
+from nemf_core.errors import MotionFormatError
+from nemf_core.io import json_motion, keyframes as kfio
+from nemf_core.motion_ops import drop_root
+from nemf_core.rotations import quat_multiply, quat_conjugate
+from nemf_core.tasks.inbetween import inbetween, interpolate_quats, slerp_fill
+from tests.data.corpus import walker
+
+
+@pytest.fixture(scope="module")
+def model(tiny_checkpoint):
+    return load_checkpoint(tiny_checkpoint)
+
+
+def keyframe_doc(motion, frames, partial=None):
+    """A keyframe document from a metre-unit motion on the model skeleton at ``frames``."""
+    doc = {"fps": 30, "length": motion.num_frames, "joints": list(motion.skeleton.names), "units": "m",
+           "rotation_format": "quat_wxyz", "keyframes": []}
+    for f in frames:
+        kf = {"frame": int(f), "root_position": motion.root_positions[f].tolist(), "rotations": motion.rotations[f].tolist()}
+        if partial is not None and f in partial:
+            kf["rotations"] = {n: motion.rotations[f, motion.skeleton.index(n)].tolist() for n in partial[f]}
+        doc["keyframes"].append(kf)
+    return doc
+
+
+def angle(q1, q2):
+    d = quat_multiply(torch.from_numpy(q1), quat_conjugate(torch.from_numpy(q2)))
+    return float(2 * torch.acos(d[..., 0].abs().clamp(max=1)).max())
+
+
+@pytest.fixture(scope="module")
+def truth(model):
+    return drop_root(walker(60, seed=11)).to_units("m")
+
+
+def test_keyframes_come_back_exactly(model, truth):
+    frames = [0, 20, 40, 59]
+    kf = kfio.from_dict(keyframe_doc(truth, frames), model.skeleton)
+    out = inbetween(model, kf, iterations=10)
+    assert out.num_frames == 60 and out.skeleton.units == "m"
+    for f in frames:
+        assert angle(out.rotations[f], truth.rotations[f]) < 1e-5
+        np.testing.assert_allclose(out.root_positions[f], truth.root_positions[f], atol=1e-6)
+
+
+def test_the_keyframe_correction_does_not_pop(model, truth):
+    kf = kfio.from_dict(keyframe_doc(truth, [0, 30, 59]), model.skeleton)
+    out = inbetween(model, kf, iterations=5)
+    step = np.linalg.norm(np.diff(out.root_positions, axis=0), axis=-1)
+    assert step.max() < 4 * np.median(step) + 1e-3  # no frame jumps far more than its neighbours
+
+
+def test_partial_keyframes_constrain_only_the_given_joints(model, truth):
+    partial = {30: ["Hips", "UpperLeg_L"]}
+    kf = kfio.from_dict(keyframe_doc(truth, [0, 30, 59], partial), model.skeleton)
+    assert kf.rotation_mask[1].sum() == 2
+    out = inbetween(model, kf, iterations=3)
+    j = model.skeleton.index("UpperLeg_L")
+    assert angle(out.rotations[30, j], truth.rotations[30, j]) < 1e-5
+
+
+def test_root_only_keyframes_are_accepted(model, truth):
+    doc = keyframe_doc(truth, [0, 59])
+    for k in doc["keyframes"]:
+        del k["rotations"]
+    out = inbetween(model, kfio.from_dict(doc, model.skeleton), iterations=2)
+    np.testing.assert_allclose(out.root_positions[59], truth.root_positions[59], atol=1e-6)
+
+
+def test_slerp_fill_interpolates_between_keyframes(model, truth):
+    kf = kfio.from_dict(keyframe_doc(truth, [0, 40]), model.skeleton)
+    fill = slerp_fill(model, kf)
+    np.testing.assert_allclose(fill.root_positions[20], (truth.root_positions[0] + truth.root_positions[40]) / 2, atol=1e-9)
+    q = interpolate_quats(np.array([0, 10]), np.array([[1.0, 0, 0, 0], [0.0, 1, 0, 0]]), 12)
+    np.testing.assert_allclose(q[5], [np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0], atol=1e-9)
+    np.testing.assert_allclose(q[11], [0, 1, 0, 0], atol=1e-12)  # held after the last keyframe
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        (lambda d: d["keyframes"].reverse(), "keyframes[1].frame"),
+        (lambda d: d["keyframes"].append(dict(d["keyframes"][-1])), "keyframes[2].frame"),
+        (lambda d: d["keyframes"][0].update(frame=-1), "keyframes[0].frame"),
+        (lambda d: d["keyframes"][1].update(frame=10**9), "keyframes[1].frame"),
+        (lambda d: d.update(joints=d["joints"][:-1] + ["Tail"]), "joints"),
+        (lambda d: d["keyframes"][0]["rotations"][3].__setitem__(0, 0.0) or d["keyframes"][0]["rotations"].__setitem__(3, [0, 0, 0, 0]), "keyframes[0].rotations[3]"),
+        (lambda d: d["keyframes"][0].update(rotations={"Tail": [1, 0, 0, 0]}), "keyframes[0].rotations"),
+        (lambda d: d.update(length=500), "length"),
+        (lambda d: d.update(keyframes=[]), "keyframes"),
+        (lambda d: d["keyframes"][0].update(root_position=[0, float("nan"), 0]), "keyframes[0].root_position[1]"),
+    ],
+)
+def test_bad_keyframe_documents_name_the_field(model, truth, change, field):
+    doc = keyframe_doc(truth, [0, 59])
+    change(doc)
+    with pytest.raises(MotionFormatError) as info:
+        kfio.from_dict(doc, model.skeleton, max_length=128)
+    assert info.value.field == field
+
+
+def test_inbetween_command_writes_the_motion(tiny_checkpoint, model, truth, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from nemf_core.cli import app
+    from nemf_core.io import bvh
+
+    src = tmp_path / "keys.json"
+    src.write_text(json.dumps(keyframe_doc(truth, [0, 30, 59])))
+    result = CliRunner().invoke(app, ["inbetween", str(src), str(tmp_path / "out.bvh"), "--iterations", "2", "--checkpoint", str(tiny_checkpoint)])
+    assert result.exit_code == 0, result.output
+    out = bvh.load(tmp_path / "out.bvh", units="cm").to_units("m")
+    np.testing.assert_allclose(out.root_positions[30], truth.root_positions[30], atol=1e-5)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"fps": 30, "length": 10, "keyframes": [{"frame": 12, "root_position": [0, 1, 0]}]}')
+    result = CliRunner().invoke(app, ["inbetween", str(bad), str(tmp_path / "x.bvh"), "--checkpoint", str(tiny_checkpoint)])
+    assert result.exit_code == 2 and "keyframes[0].frame" in result.output
