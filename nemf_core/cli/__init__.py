@@ -20,6 +20,9 @@ app.command("convert")(convert.convert)
 app.command("info")(info.info)
 app.command("reconstruct")(tasks.reconstruct)
 app.command("inbetween")(tasks.inbetween)
+app.command("sample")(tasks.sample)
+app.command("interpolate")(tasks.interpolate)
+app.command("compose")(tasks.compose)
 
 
 def main() -> None:

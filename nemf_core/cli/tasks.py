@@ -67,3 +67,94 @@ def inbetween(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes, {iterations} iterations")
+
+
+def _write_all(motions, out_dir: Path, stem: str, as_json: bool) -> list[Path]:
+    """One BVH (centimetres) per motion in ``out_dir``, and a JSON beside each when asked."""
+    from nemf_core.io import save_motion
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i, m in enumerate(motions):
+        path = out_dir / f"{stem}_{i:03d}.bvh"
+        save_motion(m.to_units("cm"), path)
+        paths.append(path)
+        if as_json:
+            save_motion(m, path.with_suffix(".json"))
+    return paths
+
+
+JsonOpt = Annotated[bool, typer.Option("--json", help="also write each motion as JSON")]
+
+
+def _load_input(path: Path, units: str):
+    from nemf_core.io import load_motion
+
+    return load_motion(path, **({"units": units} if path.suffix.lower() == ".bvh" else {}))
+
+
+def sample(
+    out_dir: Annotated[Path, typer.Argument(help="folder for the sampled motions", file_okay=False)],
+    count: Annotated[int, typer.Option(min=1, max=1000, help="how many motions")] = 4,
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    fps: Annotated[float | None, typer.Option(help="output frame rate (default: the model's)")] = None,
+    as_json: JsonOpt = False,
+    checkpoint: CheckpointOpt = None,
+) -> None:
+    """New motions from the prior (z ~ N(0, I)), with translation from the GMP."""
+    from nemf_core.checkpoint import CheckpointError, load_checkpoint
+    from nemf_core.synthesis import sample_motions
+
+    try:
+        paths = _write_all(sample_motions(load_checkpoint(checkpoint), count, seed, fps), out_dir, "sample", as_json)
+    except (CheckpointError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"wrote {len(paths)} motions to {out_dir}")
+
+
+def interpolate(
+    a: Annotated[Path, typer.Argument(help="first motion", exists=True, dir_okay=False)],
+    b: Annotated[Path, typer.Argument(help="second motion", exists=True, dir_okay=False)],
+    out_dir: Annotated[Path, typer.Argument(help="folder for the blended motions", file_okay=False)],
+    steps: Annotated[int, typer.Option(min=2, max=100, help="motions from A (first) to B (last)")] = 5,
+    iterations: Annotated[int, typer.Option(min=0, help="TTO steps to refine each motion's latents")] = 0,
+    units: Annotated[str, typer.Option(help="length unit of BVH inputs")] = "cm",
+    as_json: JsonOpt = False,
+    checkpoint: CheckpointOpt = None,
+) -> None:
+    """Decode the latent line between two motions."""
+    from nemf_core.checkpoint import CheckpointError, load_checkpoint
+    from nemf_core.errors import MotionFormatError
+    from nemf_core.tasks.blend import interpolate as run
+
+    try:
+        motions = run(load_checkpoint(checkpoint), _load_input(a, units), _load_input(b, units), steps, iterations)
+        paths = _write_all(motions, out_dir, "interp", as_json)
+    except (MotionFormatError, CheckpointError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"wrote {len(paths)} motions to {out_dir}")
+
+
+def compose(
+    local: Annotated[Path, typer.Argument(help="motion whose local (body) motion to keep", exists=True, dir_okay=False)],
+    global_: Annotated[Path, typer.Argument(metavar="GLOBAL", help="motion whose root orientation to use", exists=True, dir_okay=False)],
+    dst: Annotated[Path, typer.Argument(help="output motion (.bvh or .json)", dir_okay=False)],
+    iterations: Annotated[int, typer.Option(min=0, help="TTO steps to refine each motion's latents")] = 0,
+    units: Annotated[str, typer.Option(help="length unit of BVH inputs")] = "cm",
+    checkpoint: CheckpointOpt = None,
+) -> None:
+    """Swap z_g: the body motion of LOCAL with the root orientation of GLOBAL, translation from the GMP."""
+    from nemf_core.checkpoint import CheckpointError, load_checkpoint
+    from nemf_core.errors import MotionFormatError
+    from nemf_core.io import save_motion
+    from nemf_core.tasks.blend import compose as run
+
+    try:
+        out = run(load_checkpoint(checkpoint), _load_input(local, units), _load_input(global_, units), iterations)
+        save_motion(out.to_units("cm") if dst.suffix.lower() == ".bvh" else out, dst)
+    except (MotionFormatError, CheckpointError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"wrote {dst}")

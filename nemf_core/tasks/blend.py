@@ -1,0 +1,30 @@
+"""Latent interpolation and composition of motions (NEMF.md section 4)."""
+
+from __future__ import annotations
+
+import torch
+
+from nemf_core.checkpoint import NeMFModel
+from nemf_core.motion import Motion
+from nemf_core.tasks.reconstruct import fit_latents, render
+
+
+def interpolate(model: NeMFModel, a: Motion, b: Motion, steps: int, iterations: int = 0, fps: float | None = None) -> list[Motion]:
+    """``steps`` motions decoded along the line from A's latents to B's (alpha = 0 .. 1), placed in A's
+    world and spanning A's duration."""
+    if steps < 2:
+        raise ValueError(f"steps must be at least 2, got {steps}")
+    fa, fb = fit_latents(model, a, iterations), fit_latents(model, b, iterations)
+    out = []
+    for alpha in torch.linspace(0.0, 1.0, steps):
+        z_l = torch.lerp(fa.z_local, fb.z_local, alpha)
+        z_g = torch.lerp(fa.z_global, fb.z_global, alpha)
+        out.append(render(model, z_l, z_g, fa, fps))
+    return out
+
+
+def compose(model: NeMFModel, local_motion: Motion, global_motion: Motion, iterations: int = 0, fps: float | None = None) -> Motion:
+    """Local motion of one motion with the root orientation of another (z_l of the first, z_g of the
+    second), translation from the GMP; placed in the second motion's world, over its duration."""
+    fl, fg = fit_latents(model, local_motion, iterations), fit_latents(model, global_motion, iterations)
+    return render(model, fl.z_local, fg.z_global, fg, fps)
