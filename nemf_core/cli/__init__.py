@@ -23,6 +23,7 @@ app.command("inbetween")(tasks.inbetween)
 app.command("sample")(tasks.sample)
 app.command("interpolate")(tasks.interpolate)
 app.command("compose")(tasks.compose)
+app.command("fit")(tasks.fit)
 
 
 def main() -> None:

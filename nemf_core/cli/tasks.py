@@ -158,3 +158,29 @@ def compose(
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"wrote {dst}")
+
+
+def fit(
+    src: Annotated[Path, typer.Argument(help="input motion (.bvh or .json), any skeleton", exists=True, dir_okay=False)],
+    dst: Annotated[Path, typer.Argument(help="output motion (.bvh or .json)", dir_okay=False)],
+    fps: Annotated[float | None, typer.Option(help="output frame rate (default: the input's)")] = None,
+    iterations: Annotated[int | None, typer.Option(min=1, help="default: 500 per 32 frames")] = None,
+    units: Annotated[str, typer.Option(help="length unit of a BVH input")] = "cm",
+) -> None:
+    """Fit a single-motion NeMF (no trained prior: any skeleton, any length) and render it at any fps."""
+    from tqdm import tqdm
+
+    from nemf_core.errors import MotionFormatError
+    from nemf_core.io import save_motion
+    from nemf_core.tasks.fit import FitConfig, fit_motion
+
+    try:
+        motion = _load_input(src, units)
+        total = iterations or FitConfig().iterations_for(motion.num_frames)
+        with tqdm(total=total, desc="fitting", unit=" it", mininterval=1.0) as bar:
+            out = fit_motion(motion, fps=fps, iterations=total, callback=lambda i, n, loss: (bar.update(), bar.set_postfix(loss=f"{loss:.4f}", refresh=False)))
+        save_motion(out, dst)
+    except (MotionFormatError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"{src} -> {dst}: {out.num_frames} frames at {out.fps:g} fps, {out.skeleton.num_joints} joints")
