@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from nemf_core.cli import bench, convert, data, info, tasks, train
+from nemf_core.cli import bench, convert, data, info, serve, tasks, train
 
 app = typer.Typer(
     name="nemf",
@@ -24,6 +24,7 @@ app.command("sample")(tasks.sample)
 app.command("interpolate")(tasks.interpolate)
 app.command("compose")(tasks.compose)
 app.command("fit")(tasks.fit)
+app.command("serve")(serve.serve)
 
 
 def main() -> None:

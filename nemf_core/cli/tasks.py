@@ -59,7 +59,7 @@ def inbetween(
 
     try:
         model = load_checkpoint(checkpoint)
-        kf = kfio.load(keyframes, model.skeleton, max_length=model.clip_length)
+        kf = kfio.load(keyframes, model.skeleton, max_length=model.clip_length, fps=model.fps)
         with tqdm(total=iterations, desc="optimizing", unit=" it", mininterval=1.0, disable=iterations == 0) as bar:
             out = run(model, kf, iterations=iterations, callback=lambda i, n, loss: (bar.update(), bar.set_postfix(loss=f"{loss:.4f}", refresh=False)))
         save_motion(out.to_units("cm") if dst.suffix.lower() == ".bvh" else out, dst)

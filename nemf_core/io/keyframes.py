@@ -55,11 +55,17 @@ def _positive_number(doc: dict, key: str) -> float:
     return float(v)
 
 
-def from_dict(doc: dict, skeleton: Skeleton, max_length: int | None = None, max_keyframes: int | None = None) -> Keyframes:
-    """Validate a keyframe document against the model's skeleton; errors name the field."""
+def from_dict(
+    doc: dict, skeleton: Skeleton, max_length: int | None = None, max_keyframes: int | None = None, fps: float | None = None
+) -> Keyframes:
+    """Validate a keyframe document against the model's skeleton (and frame rate, when ``fps`` is given);
+    errors name the field."""
     if not isinstance(doc, dict):
         raise _err("a keyframe document must be an object", "$")
-    fps = _positive_number(doc, "fps")
+    doc_fps = _positive_number(doc, "fps")
+    if fps is not None and abs(doc_fps - fps) > 1e-6 * fps:
+        raise _err(f"keyframes at {doc_fps:g} fps; this model works at {fps:g} fps", "fps")
+    fps = doc_fps
     length = doc.get("length")
     if isinstance(length, bool) or not isinstance(length, int) or length < 1:
         raise _err(f"must be a positive integer number of frames, got {length!r}", "length")

@@ -6,15 +6,34 @@ import torch
 
 from nemf_core.checkpoint import NeMFModel
 from nemf_core.motion import Motion
+from nemf_core.optimization.engine import ProgressCallback
 from nemf_core.tasks.reconstruct import fit_latents, render
 
 
-def interpolate(model: NeMFModel, a: Motion, b: Motion, steps: int, iterations: int = 0, fps: float | None = None) -> list[Motion]:
+def _two_fits(model: NeMFModel, a: Motion, b: Motion, iterations: int, callback, should_stop):
+    """Latents of both motions; progress counts the two optimizations as one run of 2 x iterations."""
+    def second(i: int, n: int, loss: float) -> None:
+        if callback is not None:
+            callback(iterations + i, 2 * iterations, loss)
+
+    def first(i: int, n: int, loss: float) -> None:
+        if callback is not None:
+            callback(i, 2 * iterations, loss)
+
+    fa = fit_latents(model, a, iterations, callback=first, should_stop=should_stop)
+    fb = fit_latents(model, b, iterations, callback=second, should_stop=should_stop)
+    return fa, fb
+
+
+def interpolate(
+    model: NeMFModel, a: Motion, b: Motion, steps: int, iterations: int = 0, fps: float | None = None,
+    callback: ProgressCallback | None = None, should_stop=None,
+) -> list[Motion]:
     """``steps`` motions decoded along the line from A's latents to B's (alpha = 0 .. 1), placed in A's
     world and spanning A's duration."""
     if steps < 2:
         raise ValueError(f"steps must be at least 2, got {steps}")
-    fa, fb = fit_latents(model, a, iterations), fit_latents(model, b, iterations)
+    fa, fb = _two_fits(model, a, b, iterations, callback, should_stop)
     out = []
     for alpha in torch.linspace(0.0, 1.0, steps):
         z_l = torch.lerp(fa.z_local, fb.z_local, alpha)
@@ -23,8 +42,11 @@ def interpolate(model: NeMFModel, a: Motion, b: Motion, steps: int, iterations: 
     return out
 
 
-def compose(model: NeMFModel, local_motion: Motion, global_motion: Motion, iterations: int = 0, fps: float | None = None) -> Motion:
+def compose(
+    model: NeMFModel, local_motion: Motion, global_motion: Motion, iterations: int = 0, fps: float | None = None,
+    callback: ProgressCallback | None = None, should_stop=None,
+) -> Motion:
     """Local motion of one motion with the root orientation of another (z_l of the first, z_g of the
     second), translation from the GMP; placed in the second motion's world, over its duration."""
-    fl, fg = fit_latents(model, local_motion, iterations), fit_latents(model, global_motion, iterations)
+    fl, fg = _two_fits(model, local_motion, global_motion, iterations, callback, should_stop)
     return render(model, fl.z_local, fg.z_global, fg, fps)

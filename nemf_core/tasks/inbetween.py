@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
@@ -104,7 +106,7 @@ def inbetween(
         raise TaskInputError(f"keyframes are at {keyframes.fps:g} fps; this model works at {model.fps:g} fps")
     if keyframes.length > model.clip_length:
         raise TaskInputError(f"length {keyframes.length} is more than the model's clip of {model.clip_length} frames")
-    cfg = TTOConfig(**{**(config or TTOConfig()).__dict__, "iterations": iterations})
+    cfg = replace(config or TTOConfig(), iterations=iterations)
     model.check_skeleton(keyframes.skeleton)
     fill = slerp_fill(model, keyframes)
     c = canonicalize(model, fill)

@@ -1,0 +1,222 @@
+"""The job store: one SQLite table in WAL mode, shared by the server process and its workers.
+
+Every method opens its own short-lived connection, so one store object is safe in any thread and each
+worker process makes its own. Job states: ``queued -> running -> succeeded | failed | cancelled``
+(``queued -> cancelled`` directly when a queued job is cancelled).
+
+Restart policy: a job found ``running`` when the server starts was held by a process that no longer
+exists; it is marked failed ("server restarted while running"), not re-run, because a job that crashed
+its process could crash the next one. Queued jobs survive restarts and run.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+import uuid
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+FINISHED = ("succeeded", "failed", "cancelled")
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    kind TEXT NOT NULL,
+    spec TEXT NOT NULL,
+    status TEXT NOT NULL,
+    idempotency_key TEXT UNIQUE,
+    body_hash TEXT,
+    created_at REAL NOT NULL,
+    started_at REAL,
+    finished_at REAL,
+    iteration INTEGER,
+    total INTEGER,
+    loss REAL,
+    result TEXT,
+    error TEXT,
+    cancel_requested INTEGER NOT NULL DEFAULT 0,
+    worker_pid INTEGER
+);
+CREATE INDEX IF NOT EXISTS jobs_status ON jobs (status, created_at);
+"""
+
+
+class QueueFullError(Exception):
+    """The queue holds ``limit`` jobs already."""
+
+    def __init__(self, limit: int):
+        super().__init__(f"the queue is full ({limit} jobs waiting)")
+        self.limit = limit
+
+
+class IdempotencyConflictError(Exception):
+    """An Idempotency-Key was reused with a different request body."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One row of the store; ``spec``, ``result`` and ``error`` are decoded JSON (or None)."""
+
+    id: str
+    kind: str
+    spec: dict
+    status: str
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    iteration: int | None
+    total: int | None
+    loss: float | None
+    result: dict | None
+    error: dict | None
+    cancel_requested: bool
+    worker_pid: int | None
+
+    @classmethod
+    def from_row(cls, row: sqlite3.Row) -> Job:
+        def decoded(text):
+            return None if text is None else json.loads(text)
+
+        return cls(
+            row["id"], row["kind"], json.loads(row["spec"]), row["status"], row["created_at"], row["started_at"],
+            row["finished_at"], row["iteration"], row["total"], row["loss"], decoded(row["result"]),
+            decoded(row["error"]), bool(row["cancel_requested"]), row["worker_pid"],
+        )  # fmt: skip
+
+
+class JobStore:
+    """Jobs in the SQLite file at ``path`` (created with its table on first use)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self._connect() as db:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.executescript(SCHEMA)
+
+    @contextmanager
+    def _connect(self):
+        db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        db.row_factory = sqlite3.Row
+        try:
+            yield db
+        finally:
+            db.close()
+
+    @contextmanager
+    def _transaction(self):
+        """A write transaction taken at once (BEGIN IMMEDIATE), so read-then-write steps are atomic."""
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                yield db
+                db.execute("COMMIT")
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
+
+    def create(self, kind: str, spec: dict, queue_limit: int, idempotency_key: str | None = None,
+               body_hash: str | None = None) -> tuple[Job, bool]:
+        """Queue a job; returns (job, created). The same key with the same body hash returns the
+        existing job (created False); with another hash it raises IdempotencyConflictError."""
+        with self._transaction() as db:
+            if idempotency_key is not None:
+                row = db.execute("SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)).fetchone()
+                if row is not None:
+                    if row["body_hash"] != body_hash:
+                        raise IdempotencyConflictError(f"Idempotency-Key {idempotency_key!r} was used with another request")
+                    return Job.from_row(row), False
+            (queued,) = db.execute("SELECT COUNT(*) FROM jobs WHERE status = 'queued'").fetchone()
+            if queued >= queue_limit:
+                raise QueueFullError(queue_limit)
+            job_id = uuid.uuid4().hex
+            db.execute(
+                "INSERT INTO jobs (id, kind, spec, status, idempotency_key, body_hash, created_at)"
+                " VALUES (?, ?, ?, 'queued', ?, ?, ?)",
+                (job_id, kind, json.dumps(spec), idempotency_key, body_hash, time.time()),
+            )
+            return Job.from_row(db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()), True
+
+    def claim(self, worker_pid: int) -> Job | None:
+        """Atomically take the oldest queued job (now ``running``, held by ``worker_pid``), or None."""
+        with self._transaction() as db:
+            row = db.execute("SELECT id FROM jobs WHERE status = 'queued' ORDER BY created_at, rowid LIMIT 1").fetchone()
+            if row is None:
+                return None
+            db.execute("UPDATE jobs SET status = 'running', started_at = ?, worker_pid = ? WHERE id = ?",
+                       (time.time(), worker_pid, row["id"]))
+            return Job.from_row(db.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],)).fetchone())
+
+    def update_progress(self, job_id: str, iteration: int, total: int, loss: float) -> None:
+        with self._connect() as db:
+            db.execute("UPDATE jobs SET iteration = ?, total = ?, loss = ? WHERE id = ? AND status = 'running'",
+                       (iteration, total, loss, job_id))
+
+    def succeed(self, job_id: str, result: dict) -> None:
+        self._finish(job_id, "succeeded", result=result)
+
+    def fail(self, job_id: str, error: dict) -> None:
+        self._finish(job_id, "failed", error=error)
+
+    def mark_cancelled(self, job_id: str) -> None:
+        self._finish(job_id, "cancelled")
+
+    def _finish(self, job_id: str, status: str, result: dict | None = None, error: dict | None = None) -> None:
+        """Record a final status; raises ValueError for a result holding NaN or Infinity (not JSON)."""
+        result_text = None if result is None else json.dumps(result, allow_nan=False)
+        error_text = None if error is None else json.dumps(error)
+        with self._connect() as db:
+            db.execute(
+                "UPDATE jobs SET status = ?, result = ?, error = ?, finished_at = ?"
+                " WHERE id = ? AND status IN ('queued', 'running')",
+                (status, result_text, error_text, time.time(), job_id),
+            )
+
+    def request_cancel(self, job_id: str) -> Job | None:
+        """Cancel a job: a queued one becomes ``cancelled`` at once, a running one gets the flag its
+        worker polls. Finished jobs are left as they are. None if the id is unknown."""
+        with self._transaction() as db:
+            db.execute("UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ? AND status = 'queued'",
+                       (time.time(), job_id))
+            db.execute("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running'", (job_id,))
+            row = db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return None if row is None else Job.from_row(row)
+
+    def cancel_requested(self, job_id: str) -> bool:
+        with self._connect() as db:
+            row = db.execute("SELECT cancel_requested FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return bool(row and row[0])
+
+    def get(self, job_id: str) -> Job | None:
+        with self._connect() as db:
+            row = db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return None if row is None else Job.from_row(row)
+
+    def recent(self, limit: int = 50) -> list[Job]:
+        """The newest jobs first (results included)."""
+        with self._connect() as db:
+            rows = db.execute("SELECT * FROM jobs ORDER BY created_at DESC, rowid DESC LIMIT ?", (limit,)).fetchall()
+        return [Job.from_row(r) for r in rows]
+
+    def fail_running(self, reason: str, worker_pid: int | None = None) -> int:
+        """Fail the running jobs (all of them, or those held by ``worker_pid``); returns how many."""
+        error = json.dumps({"title": "Job interrupted", "detail": reason})
+        where, args = "status = 'running'", ()
+        if worker_pid is not None:
+            where, args = "status = 'running' AND worker_pid = ?", (worker_pid,)
+        with self._connect() as db:
+            sql = f"UPDATE jobs SET status = 'failed', error = ?, finished_at = ? WHERE {where}"
+            cur = db.execute(sql, (error, time.time(), *args))
+            return cur.rowcount
+
+    def purge_finished(self, older_than_s: float) -> int:
+        """Delete finished jobs (with their results) that finished more than ``older_than_s`` ago."""
+        with self._connect() as db:
+            cur = db.execute(
+                "DELETE FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') AND finished_at < ?",
+                (time.time() - older_than_s,),
+            )
+            return cur.rowcount

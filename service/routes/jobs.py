@@ -1,0 +1,73 @@
+"""Job resources: status, list, result (JSON or BVH) and cancellation."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query
+from fastapi.responses import JSONResponse, PlainTextResponse
+
+from nemf_core.io import bvh, json_motion
+from service.jobs.store import Job
+from service.problems import Problem, invalid
+from service.schemas import JobList, JobOut
+from service.state import StateDep
+
+router = APIRouter(tags=["jobs"])
+
+
+def _unknown(job_id: str) -> Problem:
+    return Problem(404, "Unknown job", f"no job {job_id!r} (unknown, or its result expired)", slug="unknown-job")
+
+
+def _job(state, job_id: str) -> Job:
+    job = state.store.get(job_id)
+    if job is None:
+        raise _unknown(job_id)
+    return job
+
+
+@router.get("/jobs", response_model=JobList)
+def list_jobs(state: StateDep, limit: Annotated[int, Query(ge=1, le=500)] = 50) -> JobList:
+    """The most recent jobs, newest first."""
+    return JobList(jobs=[JobOut.of(j) for j in state.store.recent(limit)])
+
+
+@router.get("/jobs/{job_id}", response_model=JobOut)
+def get_job(job_id: str, state: StateDep) -> JobOut:
+    return JobOut.of(_job(state, job_id))
+
+
+@router.delete("/jobs/{job_id}", response_model=JobOut)
+def cancel_job(job_id: str, state: StateDep) -> JobOut:
+    """Cancel: a queued job is cancelled at once; a running one is flagged and its worker stops within a
+    few iterations (``cancel_requested`` true until then). Finished jobs are unchanged."""
+    job = state.store.request_cancel(job_id)
+    if job is None:
+        raise _unknown(job_id)
+    return JobOut.of(job)
+
+
+@router.get("/jobs/{job_id}/result", responses={200: {"content": {"text/plain": {}}}, 409: {"description": "not finished"}})
+def get_result(
+    job_id: str,
+    state: StateDep,
+    format: Literal["json", "bvh"] = "json",
+    index: Annotated[int | None, Query(ge=0, description="which motion, for jobs with several (BVH)")] = None,
+):
+    """``{"motion": doc}`` or ``{"motions": [doc, ...]}``; ``format=bvh`` gives one motion as BVH text in
+    centimetres (``index`` picks one of several)."""
+    job = _job(state, job_id)
+    if job.status != "succeeded":
+        why = f": {job.error.get('detail')}" if job.error else ""
+        raise Problem(409, "Result not available", f"job {job_id} is {job.status}{why}", slug="result-not-ready")
+    if format == "json":
+        return JSONResponse(job.result)
+    docs = job.result["motions"] if "motions" in job.result else [job.result["motion"]]
+    if index is None and len(docs) > 1:
+        raise invalid("index", f"this job has {len(docs)} motions; pick one with index=0..{len(docs) - 1}")
+    i = index or 0
+    if i >= len(docs):
+        raise invalid("index", f"this job has {len(docs)} motion(s)")
+    motion = json_motion.from_dict(docs[i]).to_units("cm")
+    return PlainTextResponse(bvh.dumps(motion), media_type="text/plain")

@@ -1,0 +1,49 @@
+"""Typed service settings, read from the environment with the ``NEMF_`` prefix (``NEMF_WORKERS=4``)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Limits, worker counts and deployment options of one service instance.
+
+    ``threads_per_worker`` defaults to the machine's cores divided by ``workers`` (at least 1), so the
+    pool does not oversubscribe the CPU. ``cors_origins`` reads a comma-separated list from the environment.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="NEMF_", extra="ignore")
+
+    checkpoint: Path | None = None  # None: the bundled default model
+    workers: int = Field(1, ge=1)
+    threads_per_worker: int | None = Field(None, ge=1)
+    queue_limit: int = Field(32, ge=1)  # queued (not yet running) jobs before 429
+    max_frames: int = Field(128, ge=1)
+    max_keyframes: int = Field(128, ge=1)
+    max_iterations: int = Field(2000, ge=0)
+    max_body_bytes: int = Field(5_000_000, ge=1)
+    job_timeout_s: float = Field(600.0, gt=0)
+    result_retention_s: float = Field(86400.0, gt=0)
+    database: Path = Field(default_factory=lambda: Path.cwd() / "nemf-jobs.sqlite3")
+    api_key: str | None = None
+    cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _split_origins(cls, data):
+        if isinstance(data, dict) and isinstance(data.get("cors_origins"), str):
+            data = {**data, "cors_origins": [o.strip() for o in data["cors_origins"].split(",") if o.strip()]}
+        return data
+
+    @model_validator(mode="after")
+    def _default_threads(self):
+        if self.threads_per_worker is None:
+            self.threads_per_worker = max(1, (os.cpu_count() or 1) // self.workers)
+        return self

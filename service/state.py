@@ -1,0 +1,69 @@
+"""What the running service holds (settings, store, pool, model metadata), and the shared dependencies
+that routes take with ``Annotated[..., Depends(...)]``."""
+
+from __future__ import annotations
+
+import hmac
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Header, Request
+
+from nemf_core.checkpoint import NeMFModel
+from nemf_core.model.config import ModelConfig
+from nemf_core.skeleton import Skeleton
+from service.jobs.pool import WorkerPool
+from service.jobs.store import JobStore
+from service.problems import Problem
+from service.settings import Settings
+
+
+@dataclass
+class ServiceState:
+    """Set up by the app's lifespan. ``metadata`` and ``skeleton`` are None when the checkpoint could not
+    be read (``model_error`` says why); the service then answers but is not ready."""
+
+    settings: Settings
+    store: JobStore
+    pool: WorkerPool | None = None
+    metadata: dict | None = None
+    skeleton: Skeleton | None = None
+    model_error: str | None = None
+    model_view: NeMFModel | None = None  # metadata only, no networks: for skeleton checks in the server
+
+    def clip_length(self) -> int:
+        return int(self.metadata["clip_length"])
+
+
+def metadata_model(metadata: dict) -> NeMFModel:
+    """A NeMFModel without networks, normalizer or profile: enough for ``check_skeleton`` and the
+    adapter step of ``nemf_core.tasks.common.to_model_skeleton``, which read only skeleton and metadata."""
+    skeleton = Skeleton.from_dict(metadata["skeleton"])
+    return NeMFModel(ModelConfig.from_dict(metadata["config"]), skeleton, None, None, None, None, metadata)
+
+
+def get_state(request: Request) -> ServiceState:
+    return request.app.state.service
+
+
+StateDep = Annotated[ServiceState, Depends(get_state)]
+
+
+def loaded_state(state: StateDep) -> ServiceState:
+    """The state, or 503 while the model is unavailable."""
+    if state.skeleton is None:
+        raise Problem(503, "Model unavailable", state.model_error or "the model is not loaded", slug="model-unavailable",
+                      headers={"Retry-After": "30"})
+    return state
+
+
+LoadedDep = Annotated[ServiceState, Depends(loaded_state)]
+
+
+def require_api_key(state: StateDep, x_api_key: Annotated[str | None, Header()] = None) -> None:
+    """When ``settings.api_key`` is set, the ``X-API-Key`` header must equal it (constant-time compare)."""
+    expected = state.settings.api_key
+    if expected is None:
+        return
+    if x_api_key is None or not hmac.compare_digest(x_api_key.encode(), expected.encode()):
+        raise Problem(401, "Unauthorized", "a valid X-API-Key header is required", slug="unauthorized")

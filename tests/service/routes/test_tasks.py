@@ -1,0 +1,79 @@
+"""Each task endpoint end to end (queued, run by the worker process, result read back as JSON and BVH)."""
+
+import pytest
+
+from nemf_core.io import bvh, json_motion
+from nemf_core.motion_ops import drop_root
+from tests.data.corpus import walker
+from tests.service.conftest import motion_doc, wait_for
+
+
+def _run(client, path, body, **kw):
+    r = client.post(path, json=body, **kw) if not isinstance(body, str) else client.post(path, content=body, **kw)
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert r.headers["location"] == f"/v1/jobs/{job['id']}" and job["status"] in ("queued", "running")
+    done = wait_for(client, job["id"])
+    assert done["status"] == "succeeded", done
+    return done
+
+
+def _bvh(client, job_id, **params):
+    r = client.get(f"/v1/jobs/{job_id}/result", params={"format": "bvh", **params})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
+    return bvh.loads(r.text, units="cm")
+
+
+def test_reconstruct_a_json_motion(client):
+    job = _run(client, "/v1/reconstruct", {"motion": motion_doc(40), "iterations": 2, "fps": 60})
+    assert job["progress"] == {"iteration": 2, "total": 2, "loss": pytest.approx(job["progress"]["loss"])}
+    doc = client.get(f"/v1/jobs/{job['id']}/result").json()["motion"]
+    assert json_motion.from_dict(doc).num_frames == 39 * 2 + 1
+    assert _bvh(client, job["id"]).fps == 60
+
+
+def test_reconstruct_a_bvh_upload_with_options_in_the_query(client):
+    text = bvh.dumps(walker(32, seed=1))  # the raw skeleton with joint_Root: the data's adapter drops it
+    job = _run(client, "/v1/reconstruct?iterations=1", text, headers={"content-type": "text/plain"})
+    assert _bvh(client, job["id"]).num_frames == 32
+
+
+def test_inbetween_keyframes(client):
+    doc = motion_doc(30)
+    keyframes = {"fps": 30, "length": 30, "joints": doc["joints"], "units": "cm",
+                 "keyframes": [{"frame": 0, "root_position": doc["root_positions"][0], "rotations": doc["rotations"][0]},
+                               {"frame": 29, "root_position": doc["root_positions"][29]}]}
+    job = _run(client, "/v1/inbetween", {"keyframes": keyframes, "iterations": 1})
+    assert _bvh(client, job["id"]).num_frames == 30
+
+
+def test_sample_several_motions_and_pick_one_as_bvh(client):
+    job = _run(client, "/v1/sample", {"count": 2, "seed": 3})
+    assert len(client.get(f"/v1/jobs/{job['id']}/result").json()["motions"]) == 2
+    assert _bvh(client, job["id"], index=1).num_frames > 0
+    assert client.get(f"/v1/jobs/{job['id']}/result", params={"format": "bvh"}).status_code == 422  # which one?
+
+
+def test_interpolate_two_motions(client):
+    job = _run(client, "/v1/interpolate", {"a": motion_doc(30, 1), "b": motion_doc(30, 2), "steps": 3})
+    assert len(client.get(f"/v1/jobs/{job['id']}/result").json()["motions"]) == 3
+
+
+def test_compose_two_motions(client):
+    job = _run(client, "/v1/compose", {"local": motion_doc(30, 1), "global": motion_doc(30, 2)})
+    assert _bvh(client, job["id"]).num_frames == 30
+
+
+def test_fit_a_motion_on_its_own_skeleton(client):
+    doc = json_motion.to_dict(drop_root(walker(20, seed=4)))  # with its skeleton block
+    job = _run(client, "/v1/fit", {"motion": doc, "iterations": 2, "fps": 60})
+    assert _bvh(client, job["id"]).num_frames == 19 * 2 + 1
+
+
+def test_an_idempotency_key_returns_the_same_job_and_refuses_another_body(client):
+    headers = {"Idempotency-Key": "sample-once"}
+    first = client.post("/v1/sample", json={"seed": 7}, headers=headers)
+    again = client.post("/v1/sample", json={"seed": 7}, headers=headers)
+    assert first.status_code == again.status_code == 202 and first.json()["id"] == again.json()["id"]
+    other = client.post("/v1/sample", json={"seed": 8}, headers=headers)
+    assert other.status_code == 409 and other.headers["content-type"] == "application/problem+json"
