@@ -1,23 +1,35 @@
 """The FastAPI application: ``create_app(settings)``. The lifespan opens the job store, reads the model's
-metadata, starts the worker pool and stops it on shutdown."""
+metadata, starts the worker pool and the job monitor, and stops them on shutdown.
+
+When ``settings.api_key`` is set, the key guards every route but ``/health/*``: the API, ``/metrics``
+and the documentation (``/docs``, ``/redoc``, ``/openapi.json``; the browser pages then need a client that
+sends ``X-API-Key``).
+"""
 
 from __future__ import annotations
 
 from contextlib import asynccontextmanager
 
-from fastapi import Depends, FastAPI
+from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import HTMLResponse, JSONResponse
 
 from nemf_core.checkpoint import DEFAULT_CHECKPOINT, CheckpointError, read_metadata
+from service import metrics as metrics_routes
+from service.jobs.monitor import JobMonitor
 from service.jobs.pool import WorkerPool
 from service.jobs.store import JobStore
+from service.logs import configure_logging
+from service.metrics import Metrics
+from service.middleware import RequestMiddleware
 from service.problems import install_handlers
 from service.routes import health, jobs, model, tasks
 from service.settings import Settings
 from service.state import ServiceState, metadata_model, require_api_key
 
 
-def open_state(settings: Settings) -> ServiceState:
+def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceState:
     """Open the store, fail jobs a dead server left running, read the model metadata, start the pool."""
     store = JobStore(settings.database)
     store.fail_running("server restarted while running")
@@ -30,36 +42,71 @@ def open_state(settings: Settings) -> ServiceState:
     except (CheckpointError, KeyError, ValueError) as exc:
         state.model_error = f"cannot read the checkpoint: {exc}"
         return state
-    state.pool = WorkerPool(settings, store)
+    state.pool = WorkerPool(settings, store, restarts=None if metrics is None else metrics.worker_restarts)
     state.pool.start()
     return state
 
 
+def docs_router() -> APIRouter:
+    """``/openapi.json``, ``/docs`` and ``/redoc``, as routes that can take the API key dependency."""
+    router = APIRouter(include_in_schema=False)
+
+    @router.get("/openapi.json")
+    def openapi(request: Request) -> JSONResponse:
+        return JSONResponse(request.app.openapi())
+
+    def schema_url(request: Request) -> str:
+        return request.scope.get("root_path", "").rstrip("/") + "/openapi.json"
+
+    @router.get("/docs")
+    def swagger(request: Request) -> HTMLResponse:
+        return get_swagger_ui_html(openapi_url=schema_url(request), title=f"{request.app.title} - Swagger UI")
+
+    @router.get("/redoc")
+    def redoc(request: Request) -> HTMLResponse:
+        return get_redoc_html(openapi_url=schema_url(request), title=f"{request.app.title} - ReDoc")
+
+    return router
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
+    configure_logging(settings.log_level)  # only if nothing configured logging before
+    metrics = Metrics()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        app.state.service = open_state(settings)
+        state = app.state.service = open_state(settings, metrics)
+        metrics.bind(state)
+        monitor = JobMonitor(state.store, metrics)
+        monitor.start()
         try:
             yield
         finally:
-            if app.state.service.pool is not None:
-                app.state.service.pool.stop()
+            if state.pool is not None:
+                state.pool.stop()
+            monitor.stop()
 
     app = FastAPI(
         title="nemf",
         summary="Neural Motion Fields as a service: reconstruction, in-betweening, sampling, blends, fitting",
         version="0.1.0",
         lifespan=lifespan,
+        openapi_url=None,  # served by docs_router, behind the API key
+        docs_url=None,
+        redoc_url=None,
     )
+    app.state.metrics = metrics
     install_handlers(app)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"],
-                           expose_headers=["Location", "Retry-After"])
+                           expose_headers=["Location", "Retry-After", "X-Request-ID"])
+    app.add_middleware(RequestMiddleware, metrics=metrics)
     secured = [Depends(require_api_key)]
     app.include_router(tasks.router, prefix="/v1", dependencies=secured)
     app.include_router(jobs.router, prefix="/v1", dependencies=secured)
     app.include_router(model.router, prefix="/v1", dependencies=secured)
+    app.include_router(metrics_routes.router, dependencies=secured)
+    app.include_router(docs_router(), dependencies=secured)
     app.include_router(health.router)
     return app

@@ -24,4 +24,7 @@ def serve(
 
     overrides = {"checkpoint": checkpoint, "host": host, "port": port, "workers": workers}
     settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    # the app logs JSON lines (one per request, one per job change): uvicorn's own messages go to the same
+    # root logger (log_config=None) and its plain access log is off
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=settings.log_level.lower(),
+                log_config=None, access_log=False)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from service.jobs.store import JobStore
 from service.jobs.worker import worker_main
+from service.logs import json_logging
 from service.settings import Settings
 
 CHECK_S = 1.0
@@ -34,8 +35,9 @@ class _Slot:
 class WorkerPool:
     """``settings.workers`` processes running jobs from ``store``."""
 
-    def __init__(self, settings: Settings, store: JobStore):
-        self.settings, self.store = settings, store
+    def __init__(self, settings: Settings, store: JobStore, restarts=None):
+        """``restarts``: a Prometheus counter (or anything with ``inc()``) counting replaced workers."""
+        self.settings, self.store, self._restarts = settings, store, restarts
         self._ctx = multiprocessing.get_context("spawn")
         self._stop = self._ctx.Event()
         self._halt = threading.Event()
@@ -54,7 +56,7 @@ class WorkerPool:
         s = self.settings
         loaded = self._ctx.Event()
         args = (None if s.checkpoint is None else str(s.checkpoint), str(s.database), s.threads_per_worker,
-                s.job_timeout_s, loaded, self._stop)
+                s.job_timeout_s, loaded, self._stop, s.log_level if json_logging() else None)
         proc = self._ctx.Process(target=worker_main, args=args, name="nemf-worker", daemon=True)
         proc.start()
         return _Slot(proc, loaded)
@@ -62,6 +64,11 @@ class WorkerPool:
     def pids(self) -> list[int]:
         with self._lock:
             return [slot.process.pid for slot in self._slots]
+
+    def alive(self) -> int:
+        """How many workers are alive."""
+        with self._lock:
+            return sum(slot.process.is_alive() for slot in self._slots)
 
     def ready(self) -> bool:
         """Every worker alive and holding the model."""
@@ -79,6 +86,8 @@ class WorkerPool:
                 log.warning("worker %s died (exit code %s, %d job(s) failed); starting another", pid, code, failed)
                 self._slots[i] = self._spawn()
                 self.replaced += 1
+                if self._restarts is not None:
+                    self._restarts.inc()
 
     def _supervise(self) -> None:
         waited = 0.0

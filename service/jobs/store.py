@@ -18,6 +18,7 @@ import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 FINISHED = ("succeeded", "failed", "cancelled")
 
@@ -85,6 +86,17 @@ class Job:
             row["finished_at"], row["iteration"], row["total"], row["loss"], decoded(row["result"]),
             decoded(row["error"]), bool(row["cancel_requested"]), row["worker_pid"],
         )  # fmt: skip
+
+
+class JobTimes(NamedTuple):
+    """A job's status and times (``JobStore.changed_since``)."""
+
+    id: str
+    kind: str
+    status: str
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
 
 
 class JobStore:
@@ -200,6 +212,23 @@ class JobStore:
         with self._connect() as db:
             rows = db.execute("SELECT * FROM jobs ORDER BY created_at DESC, rowid DESC LIMIT ?", (limit,)).fetchall()
         return [Job.from_row(r) for r in rows]
+
+    def count(self, status: str) -> int:
+        """How many jobs have ``status`` (``queued``: the queue depth)."""
+        with self._connect() as db:
+            (n,) = db.execute("SELECT COUNT(*) FROM jobs WHERE status = ?", (status,)).fetchone()
+        return n
+
+    def changed_since(self, since: float) -> list[JobTimes]:
+        """Jobs created, started or finished at or after ``since`` (a ``time.time()`` value), oldest first:
+        their status and times only, without specs or results."""
+        with self._connect() as db:
+            rows = db.execute(
+                "SELECT id, kind, status, created_at, started_at, finished_at FROM jobs"
+                " WHERE created_at >= ?1 OR started_at >= ?1 OR finished_at >= ?1 ORDER BY created_at, rowid",
+                (since,),
+            ).fetchall()
+        return [JobTimes(*r) for r in rows]
 
     def fail_running(self, reason: str, worker_pid: int | None = None) -> int:
         """Fail the running jobs (all of them, or those held by ``worker_pid``); returns how many."""

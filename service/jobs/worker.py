@@ -87,11 +87,17 @@ def execute(model, store: JobStore, job: Job, timeout_s: float) -> None:
             store.fail(job.id, {"title": "Job failed", "detail": f"the result could not be stored: {exc}"})
 
 
-def worker_main(checkpoint: str | None, database: str, threads: int, timeout_s: float, loaded, stop) -> None:
-    """Process entry point (``multiprocessing`` spawn target). ``loaded`` and ``stop`` are Events."""
+def worker_main(checkpoint: str | None, database: str, threads: int, timeout_s: float, loaded, stop,
+                log_level: str | None = None) -> None:
+    """Process entry point (``multiprocessing`` spawn target). ``loaded`` and ``stop`` are Events.
+    ``log_level``: set up JSON logs at that level (the server does when it logs JSON itself)."""
     import torch
 
     from nemf_core.checkpoint import load_checkpoint
+    from service.logs import configure_logging
+
+    if log_level is not None:
+        configure_logging(log_level)
 
     torch.set_num_threads(threads)
     model = load_checkpoint(checkpoint)

@@ -1,14 +1,18 @@
-"""Job resources: status, list, result (JSON or BVH) and cancellation."""
+"""Job resources: status, list, progress events (SSE), result (JSON or BVH) and cancellation."""
 
 from __future__ import annotations
 
+import asyncio
+import json
+import time
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Query
-from fastapi.responses import JSONResponse, PlainTextResponse
+from fastapi import APIRouter, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse, PlainTextResponse, StreamingResponse
 
 from nemf_core.io import bvh, json_motion
-from service.jobs.store import Job
+from service.jobs.store import FINISHED, Job
 from service.problems import Problem, invalid
 from service.schemas import JobList, JobOut
 from service.state import StateDep
@@ -36,6 +40,53 @@ def list_jobs(state: StateDep, limit: Annotated[int, Query(ge=1, le=500)] = 50) 
 @router.get("/jobs/{job_id}", response_model=JobOut)
 def get_job(job_id: str, state: StateDep) -> JobOut:
     return JobOut.of(_job(state, job_id))
+
+
+EVENTS_POLL_S = 0.25  # how often the stream reads the job from the store
+HEARTBEAT_S = 15.0  # a comment line this often keeps proxies from closing a quiet stream
+
+
+def sse(event: str, data: dict) -> str:
+    """One server-sent event."""
+    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+def _progress_data(job: Job) -> dict:
+    return {"status": job.status, "iteration": job.iteration, "total": job.total, "loss": job.loss}
+
+
+@router.get("/jobs/{job_id}/events", response_class=StreamingResponse,
+            responses={200: {"content": {"text/event-stream": {}},
+                             "description": "`event: progress` (data: status, iteration, total, loss) on each "
+                                            "change, then one `event: end` whose data is the job; then it closes"}})
+async def job_events(job_id: str, state: StateDep, request: Request) -> StreamingResponse:
+    """Progress of a job as server-sent events until it ends: an ``event: progress`` each time its status
+    or progress changes, then ``event: end`` with the job body (as ``GET /v1/jobs/{id}``)."""
+    job = await run_in_threadpool(_job, state, job_id)
+
+    async def stream():
+        nonlocal job
+        last, beat = None, time.monotonic()
+        while True:
+            data = _progress_data(job)
+            if data != last:
+                last, beat = data, time.monotonic()
+                yield sse("progress", data)
+            if job.status in FINISHED:
+                yield sse("end", JobOut.of(job).model_dump(mode="json"))
+                return
+            if time.monotonic() - beat >= HEARTBEAT_S:
+                beat = time.monotonic()
+                yield ": keep-alive\n\n"
+            await asyncio.sleep(EVENTS_POLL_S)
+            if await request.is_disconnected():
+                return
+            job = await run_in_threadpool(state.store.get, job_id)
+            if job is None:  # purged while streaming
+                return
+
+    headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
+    return StreamingResponse(stream(), media_type="text/event-stream", headers=headers)
 
 
 @router.delete("/jobs/{job_id}", response_model=JobOut)

@@ -3,6 +3,7 @@ previous server left running, and survives a worker killed mid-job (the job fail
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -55,14 +56,15 @@ def server(tiny_checkpoint, seeded_db, tmp_path_factory):
     db, _, _ = seeded_db
     port = _free_port()
     env = {**os.environ, "NEMF_DATABASE": str(db), "NEMF_THREADS_PER_WORKER": "1"}
-    log = open(tmp_path_factory.mktemp("serve-log") / "server.log", "w")
+    log_path = tmp_path_factory.mktemp("serve-log") / "server.log"
+    log = open(log_path, "w")
     cmd = [sys.executable, "-m", "nemf_core", "serve", "--checkpoint", str(tiny_checkpoint)]
     cmd += ["--port", str(port), "--workers", "1"]
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
     try:
         _wait(lambda: client.get("/health/ready").status_code == 200, 60, "the server to be ready")
-        yield client, db
+        yield client, db, log_path
     finally:
         client.close()
         proc.send_signal(signal.SIGINT)
@@ -82,7 +84,7 @@ def _finished(client, job_id, timeout=30.0) -> dict:
 
 
 def test_jobs_left_by_a_previous_server_are_run_or_failed(server, seeded_db):
-    client, _ = server
+    client, _, _ = server
     _, queued, orphan = seeded_db
     assert _finished(client, queued)["status"] == "succeeded"
     failed = client.get(f"/v1/jobs/{orphan}").json()
@@ -90,7 +92,7 @@ def test_jobs_left_by_a_previous_server_are_run_or_failed(server, seeded_db):
 
 
 def test_a_job_runs_through_the_served_api(server):
-    client, _ = server
+    client, _, _ = server
     r = client.post("/v1/reconstruct", json={"motion": motion_doc(30), "iterations": 1})
     assert r.status_code == 202
     assert _finished(client, r.json()["id"])["status"] == "succeeded"
@@ -98,7 +100,7 @@ def test_a_job_runs_through_the_served_api(server):
 
 
 def test_a_killed_worker_fails_its_job_and_is_replaced(server):
-    client, db = server
+    client, db, _ = server
     job_id = client.post("/v1/reconstruct", json={"motion": motion_doc(60), "iterations": 2000}).json()["id"]
     _wait(lambda: client.get(f"/v1/jobs/{job_id}").json()["status"] == "running", 30, "the job to start")
     pid = JobStore(db).get(job_id).worker_pid
@@ -108,3 +110,39 @@ def test_a_killed_worker_fails_its_job_and_is_replaced(server):
     _wait(lambda: client.get("/health/ready").status_code == 200, 60, "the pool to refill")
     after = _finished(client, client.post("/v1/sample", json={}).json()["id"])
     assert after["status"] == "succeeded" and JobStore(db).get(after["id"]).worker_pid != pid
+    assert "nemf_worker_restarts_total 1.0" in client.get("/metrics").text
+
+
+def test_progress_events_stream_while_the_job_runs(server):
+    client, _, _ = server
+    job_id = client.post("/v1/reconstruct", json={"motion": motion_doc(60), "iterations": 2000}).json()["id"]
+    events, name, cancelled = [], None, False
+    with client.stream("GET", f"/v1/jobs/{job_id}/events") as r:
+        for line in r.iter_lines():
+            if line.startswith("event: "):
+                name = line.removeprefix("event: ")
+            elif line.startswith("data: "):
+                data = json.loads(line.removeprefix("data: "))
+                events.append((name, data))
+                if not cancelled and data.get("status") == "running" and data.get("iteration"):
+                    cancelled = True  # progress arrived while the job ran: now end it
+                    client.delete(f"/v1/jobs/{job_id}")
+    assert cancelled and events[-1][0] == "end" and events[-1][1]["status"] == "cancelled"
+    assert [e for e, _ in events].count("end") == 1
+
+
+def test_the_server_logs_json_lines_for_requests_and_jobs(server):
+    client, _, log_path = server
+    job_id = client.post("/v1/sample", json={}, headers={"X-Request-ID": "serve-test-1"}).json()["id"]
+    _finished(client, job_id)
+
+    def entries():
+        lines = [json.loads(line) for line in log_path.read_text().splitlines() if line.startswith("{")]
+        return lines if any(e.get("job_id") == job_id and e.get("status") == "succeeded" for e in lines) else None
+
+    lines = _wait(entries, 10, "the job's log line")
+    request = next(e for e in lines if e.get("request_id") == "serve-test-1")
+    assert (request["method"], request["path"], request["status"]) == ("POST", "/v1/sample", 202)
+    assert request["duration_ms"] >= 0
+    done = next(e for e in lines if e.get("job_id") == job_id and e.get("status") == "succeeded")
+    assert done["kind"] == "sample" and done["duration_s"] >= 0

@@ -1,3 +1,6 @@
+import pydantic
+import pytest
+
 from service.settings import Settings
 
 
@@ -23,3 +26,25 @@ def test_threads_per_worker_splits_the_cores(monkeypatch):
     monkeypatch.setattr("os.cpu_count", lambda: 8)
     assert Settings(workers=3).threads_per_worker == 2
     assert Settings(workers=16).threads_per_worker == 1
+
+
+def test_serve_binds_nemf_host_and_port_unless_options_are_given(monkeypatch, tmp_path):
+    import uvicorn
+
+    from nemf_core.cli.serve import serve
+
+    calls = []
+    monkeypatch.setattr(uvicorn, "run", lambda app, **kw: calls.append(kw))
+    monkeypatch.setenv("NEMF_HOST", "0.0.0.0")
+    monkeypatch.setenv("NEMF_PORT", "9123")
+    monkeypatch.setenv("NEMF_DATABASE", str(tmp_path / "jobs.sqlite3"))
+    serve()
+    serve(host="127.0.0.2", port=9124)
+    assert [(c["host"], c["port"]) for c in calls] == [("0.0.0.0", 9123), ("127.0.0.2", 9124)]
+
+
+def test_the_log_level_is_read_case_insensitively_and_checked(monkeypatch):
+    monkeypatch.setenv("NEMF_LOG_LEVEL", "warning")
+    assert Settings().log_level == "WARNING"
+    with pytest.raises(pydantic.ValidationError):
+        Settings(log_level="loud")

@@ -65,3 +65,15 @@ def test_finished_jobs_past_retention_are_purged(store):
     assert store.purge_finished(older_than_s=3600) == 0
     assert store.purge_finished(older_than_s=-1) == 1
     assert store.get(job.id) is None
+
+
+def test_counts_by_status_and_changes_since_a_time(store):
+    import time
+
+    before = time.time()
+    store.create("sample", {}, queue_limit=4)
+    store.create("sample", {}, queue_limit=4)
+    assert store.count("queued") == 2 and store.count("running") == 0
+    store.claim(worker_pid=1)
+    assert store.count("queued") == 1 and store.count("running") == 1
+    assert len(store.changed_since(before)) == 2 and store.changed_since(time.time() + 1) == []

@@ -1,5 +1,6 @@
-"""Write the example keyframe files from a motion sampled from the bundled model (our own output; no
-dataset file is used). Run: python examples/make_keyframes.py [--seed S]"""
+"""Write the example files from motions sampled from the bundled model (our own output; no dataset file is
+used): keyframe documents for in-betweening and two motions (JSON and BVH) for reconstruction,
+interpolation and composition. Run: python examples/make_examples.py [--seed S]"""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from nemf_core.checkpoint import load_checkpoint
+from nemf_core.io import save_motion
 from nemf_core.synthesis import sample_motions
 
 HERE = Path(__file__).parent
@@ -25,7 +27,7 @@ def main() -> None:
     parser.add_argument("--length", type=int, default=90)
     args = parser.parse_args()
     model = load_checkpoint()
-    motion = sample_motions(model, 1, seed=args.seed)[0]
+    motion, other = sample_motions(model, 2, seed=args.seed)
     names = list(model.skeleton.names)
     base = {"fps": model.fps, "length": args.length, "joints": names, "units": "m", "rotation_format": "quat_wxyz"}
     last = args.length - 1
@@ -38,7 +40,10 @@ def main() -> None:
         {"frame": last, "root_position": rounded(motion.root_positions[last])},
     ]
     (HERE / "keyframes_partial.json").write_text(json.dumps({**base, "keyframes": partial}, indent=1))
-    print("wrote", HERE / "keyframes_walk.json", "and", HERE / "keyframes_partial.json")
+    for name, m in (("motion_a", motion), ("motion_b", other)):
+        save_motion(m, HERE / f"{name}.json")
+        save_motion(m.to_units("cm"), HERE / f"{name}.bvh")
+    print("wrote", ", ".join(sorted(p.name for p in HERE.iterdir() if p.suffix in (".json", ".bvh"))))
 
 
 if __name__ == "__main__":
