@@ -25,6 +25,39 @@ QUEUE_RETRY_AFTER_S = 5
 
 log = logging.getLogger(__name__)
 
+_ERROR_TEXT = {
+    401: "missing or wrong API key (X-API-Key)",
+    404: "no such job (or route)",
+    409: "the job has not finished, or an Idempotency-Key was reused with another body",
+    413: "request body over the size limit",
+    422: "invalid input: malformed JSON or BVH (with its line), non-finite numbers, unknown joints, "
+    "frames out of range, bad quaternions, or over a frame, keyframe or iteration limit",
+    429: "the job queue is full; retry after the Retry-After header's seconds",
+    503: "the model is not loaded or the job store is unavailable",
+}
+_PROBLEM_SCHEMA = {
+    "type": "object",
+    "required": ["type", "title", "status", "detail"],
+    "properties": {
+        "type": {"type": "string"},
+        "title": {"type": "string"},
+        "status": {"type": "integer"},
+        "detail": {"type": "string"},
+        "errors": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {"field": {"type": "string"}, "message": {"type": "string"}, "line": {"type": "integer"}},
+            },
+        },
+    },
+}
+
+
+def error_responses(*codes: int) -> dict[int, dict]:
+    """OpenAPI ``responses`` entries for error statuses, all in the problem-details format."""
+    return {c: {"description": _ERROR_TEXT[c], "content": {MEDIA_TYPE: {"schema": _PROBLEM_SCHEMA}}} for c in codes}
+
 
 class Problem(Exception):
     """An HTTP error to answer with a problem-details body."""

@@ -13,7 +13,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, StreamingResponse
 
 from nemf_core.io import bvh, json_motion
 from service.jobs.store import FINISHED, Job
-from service.problems import Problem, invalid
+from service.problems import Problem, error_responses, invalid
 from service.schemas import JobList, JobOut
 from service.state import StateDep
 
@@ -31,13 +31,13 @@ def _job(state, job_id: str) -> Job:
     return job
 
 
-@router.get("/jobs", response_model=JobList)
+@router.get("/jobs", response_model=JobList, responses=error_responses(401, 503))
 def list_jobs(state: StateDep, limit: Annotated[int, Query(ge=1, le=500)] = 50) -> JobList:
     """The most recent jobs, newest first."""
     return JobList(jobs=[JobOut.of(j) for j in state.store.recent(limit)])
 
 
-@router.get("/jobs/{job_id}", response_model=JobOut)
+@router.get("/jobs/{job_id}", response_model=JobOut, responses=error_responses(401, 404, 503))
 def get_job(job_id: str, state: StateDep) -> JobOut:
     return JobOut.of(_job(state, job_id))
 
@@ -58,7 +58,8 @@ def _progress_data(job: Job) -> dict:
 @router.get("/jobs/{job_id}/events", response_class=StreamingResponse,
             responses={200: {"content": {"text/event-stream": {}},
                              "description": "`event: progress` (data: status, iteration, total, loss) on each "
-                                            "change, then one `event: end` whose data is the job; then it closes"}})
+                                            "change, then one `event: end` whose data is the job; then it closes"},
+                       **error_responses(401, 404)})
 async def job_events(job_id: str, state: StateDep, request: Request) -> StreamingResponse:
     """Progress of a job as server-sent events until it ends: an ``event: progress`` each time its status
     or progress changes, then ``event: end`` with the job body (as ``GET /v1/jobs/{id}``)."""
@@ -89,7 +90,7 @@ async def job_events(job_id: str, state: StateDep, request: Request) -> Streamin
     return StreamingResponse(stream(), media_type="text/event-stream", headers=headers)
 
 
-@router.delete("/jobs/{job_id}", response_model=JobOut)
+@router.delete("/jobs/{job_id}", response_model=JobOut, responses=error_responses(401, 404, 503))
 def cancel_job(job_id: str, state: StateDep) -> JobOut:
     """Cancel: a queued job is cancelled at once; a running one is flagged and its worker stops within a
     few iterations (``cancel_requested`` true until then). Finished jobs are unchanged."""
@@ -99,7 +100,7 @@ def cancel_job(job_id: str, state: StateDep) -> JobOut:
     return JobOut.of(job)
 
 
-@router.get("/jobs/{job_id}/result", responses={200: {"content": {"text/plain": {}}}, 409: {"description": "not finished"}})
+@router.get("/jobs/{job_id}/result", responses={200: {"content": {"text/plain": {}}}, **error_responses(401, 404, 409, 422, 503)})
 def get_result(
     job_id: str,
     state: StateDep,

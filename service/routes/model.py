@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from service.problems import error_responses
 from service.state import LoadedDep
 
 router = APIRouter(tags=["model"])
 
 
-@router.get("/model")
+@router.get("/model", responses=error_responses(401, 503))
 def model_info(state: LoadedDep) -> dict:
     """Skeleton (joint names, parents, offsets in ``units``, up axis, End Sites, Euler orders), fps,
     clip length in frames, the model config, training data provenance and license."""

@@ -22,14 +22,14 @@ from nemf_core.tasks.fit import FitConfig
 from service import schemas
 from service.body import decode_text, parse_json, read_body
 from service.jobs.spec import MOTION_INPUTS, bvh_source, decode_inputs, job_spec, json_source
-from service.problems import invalid
+from service.problems import error_responses, invalid
 from service.schemas import JobOut
 from service.state import LoadedDep, ServiceState
 
 router = APIRouter(tags=["tasks"])
 BVH_TYPES = ("text/plain", "application/octet-stream")
 IdempotencyKey = Annotated[str | None, Header(max_length=200, description="same key + same body: the same job")]
-ACCEPTED = {202: {"description": "job queued; its URL is in Location"}}
+ACCEPTED = {202: {"description": "job queued; its URL is in Location"}, **error_responses(401, 409, 413, 422, 429, 503)}
 
 
 def _openapi_body(*models: type[BaseModel], bvh: bool = False) -> dict:
