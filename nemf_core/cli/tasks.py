@@ -2,12 +2,27 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 CheckpointOpt = Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")]
+
+
+@contextmanager
+def progress_bar(total: int, desc: str = "optimizing") -> Iterator[Callable[[int, int, float], None]]:
+    """A tqdm bar over optimization iterations; yields the ``callback(iteration, total, loss)`` to pass on."""
+    from tqdm import tqdm
+
+    with tqdm(total=total, desc=desc, unit=" it", mininterval=1.0, disable=total == 0) as bar:
+        def update(i: int, n: int, loss: float) -> None:
+            bar.update()
+            bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+
+        yield update
 
 
 def reconstruct(
@@ -19,8 +34,6 @@ def reconstruct(
     checkpoint: CheckpointOpt = None,
 ) -> None:
     """Re-express a motion through the NeMF prior: encode, refine by test-time optimization, decode."""
-    from tqdm import tqdm
-
     from nemf_core.checkpoint import CheckpointError, SkeletonMismatchError, load_checkpoint
     from nemf_core.errors import MotionFormatError
     from nemf_core.io import load_motion, save_motion
@@ -29,11 +42,7 @@ def reconstruct(
     try:
         model = load_checkpoint(checkpoint)
         motion = load_motion(src, **({"units": units} if src.suffix.lower() == ".bvh" else {"skeleton": None}))
-        with tqdm(total=iterations, desc="optimizing", unit=" it", mininterval=1.0, disable=iterations == 0) as bar:
-            def progress(i: int, n: int, loss: float) -> None:
-                bar.update()
-                bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
-
+        with progress_bar(iterations) as progress:
             out = run(model, motion, iterations=iterations, fps=fps, callback=progress)
         save_motion(out, dst)
     except (MotionFormatError, CheckpointError, SkeletonMismatchError, ValueError) as exc:
@@ -49,8 +58,6 @@ def inbetween(
     checkpoint: CheckpointOpt = None,
 ) -> None:
     """Fill the frames between keyframes with motion from the prior; the keyframes come back exactly."""
-    from tqdm import tqdm
-
     from nemf_core.checkpoint import CheckpointError, load_checkpoint
     from nemf_core.errors import MotionFormatError
     from nemf_core.io import keyframes as kfio
@@ -60,8 +67,8 @@ def inbetween(
     try:
         model = load_checkpoint(checkpoint)
         kf = kfio.load(keyframes, model.skeleton, max_length=model.clip_length, fps=model.fps)
-        with tqdm(total=iterations, desc="optimizing", unit=" it", mininterval=1.0, disable=iterations == 0) as bar:
-            out = run(model, kf, iterations=iterations, callback=lambda i, n, loss: (bar.update(), bar.set_postfix(loss=f"{loss:.4f}", refresh=False)))
+        with progress_bar(iterations) as progress:
+            out = run(model, kf, iterations=iterations, callback=progress)
         save_motion(out.to_units("cm") if dst.suffix.lower() == ".bvh" else out, dst)
     except (MotionFormatError, CheckpointError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
@@ -168,8 +175,6 @@ def fit(
     units: Annotated[str, typer.Option(help="length unit of a BVH input")] = "cm",
 ) -> None:
     """Fit a single-motion NeMF (no trained prior: any skeleton, any length) and render it at any fps."""
-    from tqdm import tqdm
-
     from nemf_core.errors import MotionFormatError
     from nemf_core.io import save_motion
     from nemf_core.tasks.fit import FitConfig, fit_motion
@@ -177,8 +182,8 @@ def fit(
     try:
         motion = _load_input(src, units)
         total = iterations or FitConfig().iterations_for(motion.num_frames)
-        with tqdm(total=total, desc="fitting", unit=" it", mininterval=1.0) as bar:
-            out = fit_motion(motion, fps=fps, iterations=total, callback=lambda i, n, loss: (bar.update(), bar.set_postfix(loss=f"{loss:.4f}", refresh=False)))
+        with progress_bar(total, "fitting") as progress:
+            out = fit_motion(motion, fps=fps, iterations=total, callback=progress)
         save_motion(out, dst)
     except (MotionFormatError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
