@@ -43,17 +43,20 @@ class SampleRequest(RequestModel):
     fps: float | None = Fps
 
 
+MotionOrBvh = Field(..., description="a JSON motion document on the model's skeleton, or the text of a BVH file (centimetres)")
+
+
 class InterpolateRequest(RequestModel):
-    a: dict[str, Any] = MotionDoc
-    b: dict[str, Any] = MotionDoc
+    a: dict[str, Any] | str = MotionOrBvh
+    b: dict[str, Any] | str = MotionOrBvh
     steps: int = Field(5, ge=2, le=16, description="motions from A (first) to B (last)")
     iterations: int = Field(0, ge=0)
     fps: float | None = Fps
 
 
 class ComposeRequest(RequestModel):
-    local: dict[str, Any] = Field(..., description="JSON motion whose body (local) motion is kept")
-    global_: dict[str, Any] = Field(..., alias="global", description="JSON motion whose root orientation is used")
+    local: dict[str, Any] | str = Field(..., description="JSON motion (or BVH text) whose body (local) motion is kept")
+    global_: dict[str, Any] | str = Field(..., alias="global", description="JSON motion (or BVH text) whose root orientation is used")
     iterations: int = Field(0, ge=0)
     fps: float | None = Fps
 

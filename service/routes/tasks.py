@@ -43,6 +43,11 @@ def _is_bvh(request: Request) -> bool:
     return request.headers.get("content-type", "").split(";")[0].strip().lower() in BVH_TYPES
 
 
+def _source(value: dict | str) -> dict:
+    """A motion source from a JSON body field: a JSON motion object, or BVH text in centimetres."""
+    return bvh_source(value, "cm") if isinstance(value, str) else json_source(value)
+
+
 async def _json_request(request: Request, state: ServiceState, model: type[BaseModel]) -> BaseModel:
     return model.model_validate(parse_json(await read_body(request, state.settings.max_body_bytes)))
 
@@ -123,7 +128,7 @@ async def sample(request: Request, state: LoadedDep, idempotency_key: Idempotenc
 async def interpolate(request: Request, state: LoadedDep, idempotency_key: IdempotencyKey = None):
     """``steps`` motions along the latent line from motion ``a`` to motion ``b``."""
     req = await _json_request(request, state, schemas.InterpolateRequest)
-    inputs = {name: json_source(getattr(req, name)) for name in MOTION_INPUTS["interpolate"]}
+    inputs = {name: _source(getattr(req, name)) for name in MOTION_INPUTS["interpolate"]}
     return await _submit(state, "interpolate", inputs, req.model_dump(exclude={"a", "b"}), idempotency_key)
 
 
@@ -132,5 +137,5 @@ async def interpolate(request: Request, state: LoadedDep, idempotency_key: Idemp
 async def compose(request: Request, state: LoadedDep, idempotency_key: IdempotencyKey = None):
     """The body motion of ``local`` with the root orientation of ``global``."""
     req = await _json_request(request, state, schemas.ComposeRequest)
-    inputs = {"local": json_source(req.local), "global": json_source(req.global_)}
+    inputs = {"local": _source(req.local), "global": _source(req.global_)}
     return await _submit(state, "compose", inputs, req.model_dump(exclude={"local", "global_"}), idempotency_key)

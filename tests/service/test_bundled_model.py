@@ -40,3 +40,30 @@ def test_the_model_endpoint_reports_the_bundled_model_and_its_license(bundled_cl
     meta = read_metadata(Path(__file__).resolve().parents[2] / "nemf_core/checkpoints/default.safetensors")
     assert body["skeleton"]["joints"] == meta["skeleton"]["joints"]
     assert "CC-BY-NC-4.0" in json.dumps(body)
+
+
+def _example(name):
+    return json.loads((EXAMPLES / name).read_text())
+
+
+@pytest.mark.parametrize(
+    "path, body, count",
+    [
+        ("/v1/reconstruct", lambda: {"motion": _example("motion_a.json"), "iterations": 2, "fps": 60}, 1),
+        ("/v1/inbetween", lambda: {"keyframes": _example("keyframes_partial.json"), "iterations": 2}, 1),
+        ("/v1/sample", lambda: {"count": 2, "seed": 1}, 2),
+        ("/v1/interpolate", lambda: {"a": _example("motion_a.json"), "b": _example("motion_b.json"), "steps": 2}, 2),
+        ("/v1/compose", lambda: {"local": _example("motion_a.json"), "global": _example("motion_b.json")}, 1),
+        ("/v1/fit", lambda: {"motion": _example("motion_b.json"), "iterations": 2}, 1),
+    ],
+)
+def test_every_task_endpoint_runs_on_the_bundled_model(bundled_client, path, body, count):
+    r = bundled_client.post(path, json=body())
+    assert r.status_code == 202, r.text
+    job = wait_for(bundled_client, r.json()["id"], timeout=120)
+    assert job["status"] == "succeeded", job
+    result = bundled_client.get(f"/v1/jobs/{job['id']}/result").json()
+    motions = result.get("motions") or [result["motion"]]
+    assert len(motions) == count
+    text = bundled_client.get(f"/v1/jobs/{job['id']}/result", params={"format": "bvh", "index": 0} if count > 1 else {"format": "bvh"}).text
+    assert bvh.loads(text).skeleton.num_joints == 21

@@ -77,3 +77,17 @@ def test_an_idempotency_key_returns_the_same_job_and_refuses_another_body(client
     assert first.status_code == again.status_code == 202 and first.json()["id"] == again.json()["id"]
     other = client.post("/v1/sample", json={"seed": 8}, headers=headers)
     assert other.status_code == 409 and other.headers["content-type"] == "application/problem+json"
+
+
+def test_interpolate_and_compose_accept_bvh_text_for_either_motion(client):
+    text = bvh.dumps(walker(30, seed=5))  # the raw skeleton (centimetres): the data's adapter drops joint_Root
+    job = _run(client, "/v1/interpolate", {"a": text, "b": motion_doc(30, 2), "steps": 2})
+    assert len(client.get(f"/v1/jobs/{job['id']}/result").json()["motions"]) == 2
+    job = _run(client, "/v1/compose", {"local": motion_doc(30, 1), "global": text})
+    assert _bvh(client, job["id"]).num_frames == 30
+
+
+def test_malformed_bvh_text_in_a_json_field_names_its_line(client):
+    bad = bvh.dumps(walker(10, seed=6)).replace("OFFSET", "OFFSTE", 1)
+    r = client.post("/v1/compose", json={"local": bad, "global": motion_doc(30, 2)})
+    assert r.status_code == 422 and r.json()["errors"][0].get("line") == 4
