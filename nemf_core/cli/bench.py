@@ -59,3 +59,31 @@ def recon(
     typer.echo("| rotation (deg) | position (cm) | root orientation (deg) | translation (cm) |")
     typer.echo("|---|---|---|---|")
     typer.echo(f"| {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} | {res.get('translation_cm', float('nan')):.2f} |")
+
+
+@app.command()
+def speed(
+    checkpoint: Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")] = None,
+    configs: Annotated[str, typer.Option(help="comma-separated: the checkpoint's own ('default') and/or 'paper'")] = "default,paper",
+    iterations: Annotated[int, typer.Option(min=1, help="timed iterations per case (after one warm-up)")] = 10,
+    threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
+) -> None:
+    """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP."""
+    import torch
+
+    from nemf_core.bench.tto_speed import model_with_config, seconds_per_iteration
+    from nemf_core.checkpoint import load_checkpoint
+    from nemf_core.model.config import model_config
+
+    if threads:
+        torch.set_num_threads(threads)
+    base = load_checkpoint(checkpoint)
+    typer.echo(f"TTO seconds per iteration, batch 1, {base.clip_length} frames, {torch.get_num_threads()} threads")
+    typer.echo("| config | part | fp32 s/it | bf16 s/it | bf16 speed-up | 600 iterations fp32 / bf16 (s) |")
+    typer.echo("|---|---|---|---|---|---|")
+    for name in configs.split(","):
+        model = base if name == "default" else model_with_config(base, model_config(name))
+        for with_gmp in (False, True):
+            a, b = (seconds_per_iteration(model, with_gmp, bf16, iterations) for bf16 in (False, True))
+            part = "decoder + GMP" if with_gmp else "decoder"
+            typer.echo(f"| {name} | {part} | {a:.4f} | {b:.4f} | x{a / b:.2f} | {600 * a:.0f} / {600 * b:.0f} |")

@@ -1,0 +1,21 @@
+import re
+
+from typer.testing import CliRunner
+
+from nemf_core.cli import app
+
+runner = CliRunner()
+
+
+def test_speed_prints_seconds_per_iteration_for_each_precision_and_part(tiny_checkpoint):
+    r = runner.invoke(app, ["bench", "speed", "--checkpoint", str(tiny_checkpoint), "--configs", "default", "--iterations", "1"])
+    assert r.exit_code == 0, r.output
+    rows = [line for line in r.output.splitlines() if line.startswith("| default")]
+    assert [row.split("|")[2].strip() for row in rows] == ["decoder", "decoder + GMP"]
+    assert all(re.search(r"\| x\d+\.\d\d \|", row) for row in rows)
+
+
+def test_train_speed_prints_clips_per_second(tiny_dataset):
+    r = runner.invoke(app, ["bench", "train-speed", "--data", str(tiny_dataset), "--configs", "tiny", "--steps", "1"])
+    assert r.exit_code == 0, r.output
+    assert r.output.count("tiny ") == 4 and "bf16 speed-up" in r.output
