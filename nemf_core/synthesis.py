@@ -13,6 +13,20 @@ from nemf_core.model.field import clip_times
 from nemf_core.motion import Motion
 
 
+def _local_rotations(model: NeMFModel, z_local, z_global, t) -> torch.Tensor:
+    """Decoded local rotations (B, T, J, 3, 3) at times t (T,), the root's from the global head."""
+    rot6, root6 = model.prior.decode(z_local, z_global, t)
+    dummy = torch.zeros(rot6.shape[:2] + (3,), dtype=rot6.dtype, device=rot6.device)
+    return motion_tensors_from_outputs(rot6, root6, dummy, model.skeleton.parents)[0]
+
+
+def _gmp_translation(model: NeMFModel, local_R: torch.Tensor, fps: float, start) -> torch.Tensor:
+    sk = model.skeleton
+    offsets = torch.as_tensor(sk.offsets, dtype=local_R.dtype, device=local_R.device)
+    g = model.gmp(local_features(local_R, offsets, sk.parents, fps))
+    return integrate_root_velocity(g["velocity"], g["height"], fps, sk.up_axis, start)
+
+
 def decode_tensors(
     model: NeMFModel, z_local: torch.Tensor, z_global: torch.Tensor, fps: float | None = None, start: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -20,18 +34,21 @@ def decode_tensors(
 
     The clip's span is rendered at ``fps`` (default: the model's; 60, 120, 240 super-sample the field).
     Translation integrates the GMP's velocity from ``start`` (B, 3) (default: the origin), with the GMP's
-    height. Differentiable with respect to the latents.
+    height. The GMP is a convolution trained at the model's rate, so at other rates it runs on the frames
+    at the model's rate and its path is interpolated linearly. Differentiable with respect to the latents.
     """
     fps = fps or model.fps
-    sk = model.skeleton
-    t = clip_times(model.clip_length, model.clip_length, step=model.fps / fps, device=z_local.device)
-    rot6, root6 = model.prior.decode(z_local, z_global, t)
-    dummy = torch.zeros(rot6.shape[:2] + (3,), dtype=rot6.dtype, device=rot6.device)
-    local_R, _ = motion_tensors_from_outputs(rot6, root6, dummy, sk.parents)
-    offsets = torch.as_tensor(sk.offsets, dtype=local_R.dtype, device=local_R.device)
-    g = model.gmp(local_features(local_R, offsets, sk.parents, fps))
-    root = integrate_root_velocity(g["velocity"], g["height"], fps, sk.up_axis, start)
-    return local_R, root
+    L = model.clip_length
+    t = clip_times(L, L, step=model.fps / fps, device=z_local.device)
+    local_R = _local_rotations(model, z_local, z_global, t)
+    if fps == model.fps:
+        return local_R, _gmp_translation(model, local_R, fps, start)
+    base = _local_rotations(model, z_local, z_global, clip_times(L, L, device=z_local.device))
+    path = _gmp_translation(model, base, model.fps, start)  # (B, L, 3) at the model's rate
+    src = torch.arange(t.shape[0], dtype=torch.float64, device=t.device) * (model.fps / fps)
+    i0 = src.floor().long().clamp(max=L - 2)
+    w = (src - i0).to(path.dtype)[None, :, None]
+    return local_R, path[:, i0] * (1 - w) + path[:, i0 + 1] * w
 
 
 def decode_motions(model: NeMFModel, z_local: torch.Tensor, z_global: torch.Tensor, fps: float | None = None) -> list[Motion]:

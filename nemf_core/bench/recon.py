@@ -18,8 +18,37 @@ def _geodesic_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.rad2deg(geodesic_distance(a, b, eps=0.0))
 
 
-def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Per-clip errors (B,) of an encoder-only reconstruction (latent means, no optimization).
+def true_motion(model: NeMFModel, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Local rotations (B, T, J, 3, 3) and root positions (B, T, 3) of clips, from their features."""
+    local_R, root = motion_tensors_from_outputs(batch["local"][..., ROTATION], batch["root_orientation"], batch["root_positions"], model.skeleton.parents)
+    return local_R, root
+
+
+def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Encoder means of the clips, refined by ``iterations`` of batched test-time optimization."""
+    with torch.no_grad():
+        mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
+    if iterations == 0:
+        return mu_l, mu_g
+    from nemf_core.optimization import Targets, TTOConfig, optimize_latents
+
+    res = optimize_latents(model, Targets.full(*true_motion(model, batch)), mu_l, mu_g, TTOConfig(iterations=iterations))
+    return res.z_local, res.z_global
+
+
+def mean_joint_speed(model: NeMFModel, z_l: torch.Tensor, z_g: torch.Tensor, start: torch.Tensor, fps: float) -> float:
+    """Mean world joint speed (cm/s) of latents decoded at ``fps``: a smooth field keeps it constant."""
+    from nemf_core.kinematics import forward_kinematics
+    from nemf_core.synthesis import decode_tensors
+
+    with torch.no_grad():
+        R, root = decode_tensors(model, z_l, z_g, fps=fps, start=start)
+        _, P = forward_kinematics(R, root, torch.as_tensor(model.skeleton.offsets, dtype=R.dtype), model.skeleton.parents)
+    return float(100 * (P[:, 1:] - P[:, :-1]).norm(dim=-1).mean() * fps)
+
+
+def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0) -> dict[str, torch.Tensor]:
+    """Per-clip errors (B,) of a reconstruction: encoder means, refined by ``iterations`` of TTO.
 
     rotation: mean geodesic (deg) of local rotations of non-root joints; position: mean distance (cm) of
     root-relative joint positions; orientation: root orientation geodesic (deg); translation: mean root
@@ -28,8 +57,9 @@ def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor]) -> d
     sk, prior = model.skeleton, model.prior
     parents = sk.parents
     offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
-    mu_l, _, mu_g, _ = prior.encode(batch["local"], batch["root_orientation"])
-    rot6, root6 = prior.decode(mu_l, mu_g)
+    mu_l, mu_g = latents(model, batch, iterations)
+    with torch.no_grad():
+        rot6, root6 = prior.decode(mu_l, mu_g)
     G_pred = sixd_to_matrix(rot6)
     G_pred = torch.cat([torch.eye(3).expand_as(G_pred[..., :1, :, :]), G_pred[..., 1:, :, :]], dim=-3)
     G_true = sixd_to_matrix(batch["local"][..., ROTATION])
@@ -43,22 +73,38 @@ def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor]) -> d
     if model.gmp is not None:
         local_R, _ = motion_tensors_from_outputs(rot6, root6, batch["root_positions"], parents)
         feats = local_features(local_R, offsets, parents, model.fps)
-        g = model.gmp(feats)
+        with torch.no_grad():
+            g = model.gmp(feats)
         trans = integrate_root_velocity(g["velocity"], g["height"], model.fps, sk.up_axis, batch["root_positions"][:, 0])
         out["translation_cm"] = 100 * (trans - batch["root_positions"]).norm(dim=-1).mean(dim=1)
     return out
 
 
-def benchmark_reconstruction(model: NeMFModel, dataset: DatasetFolder, split: str = "test", batch_size: int = 32) -> dict[str, float]:
-    """Mean of each error over every full clip of a split, and the clip count."""
+SUPER_SAMPLING_FPS = (30.0, 60.0, 120.0, 240.0)
+
+
+def benchmark_reconstruction(
+    model: NeMFModel, dataset: DatasetFolder, split: str = "test", batch_size: int = 32, iterations: int = 0,
+    limit: int | None = None, smoothness: bool = False,
+) -> dict[str, float]:
+    """Mean of each error over the full clips of a split (the first ``limit``), and the clip count; with
+    ``smoothness``, the mean joint speed (cm/s) of the same latents decoded at 30/60/120/240 fps."""
     if dataset.skeleton.names != model.skeleton.names:
         model.check_skeleton(dataset.skeleton)
     clips = load_clips(dataset, split)
+    if limit:
+        clips = {k: v[:limit] for k, v in clips.items()}
     per: dict[str, list[torch.Tensor]] = {}
-    with torch.no_grad():
-        for batch in iterate_batches(clips, batch_size, drop_last=False):
-            for k, v in reconstruction_errors(model, batch).items():
-                per.setdefault(k, []).append(v)
+    speeds: dict[float, list[float]] = {f: [] for f in SUPER_SAMPLING_FPS}
+    for batch in iterate_batches(clips, batch_size, drop_last=False):
+        for k, v in reconstruction_errors(model, batch, iterations).items():
+            per.setdefault(k, []).append(v.detach())
+        if smoothness:
+            z_l, z_g = latents(model, batch, 0)
+            for f in SUPER_SAMPLING_FPS:
+                speeds[f].append(mean_joint_speed(model, z_l, z_g, batch["root_positions"][:, 0], f))
     out = {k: float(torch.cat(v).mean()) for k, v in per.items()}
     out["clips"] = int(clips["local"].shape[0])
+    if smoothness:
+        out.update({f"speed_cm_s_{int(f)}fps": sum(v) / len(v) for f, v in speeds.items()})
     return out

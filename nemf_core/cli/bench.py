@@ -43,22 +43,34 @@ def recon(
     data: DataOpt = Path("cache/bandai"),
     checkpoint: Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")] = None,
     split: Annotated[str, typer.Option(help="train, val or test")] = "test",
+    iterations: Annotated[str, typer.Option(help="comma-separated TTO iteration counts, one row each (0: encoder only)")] = "0",
+    limit: Annotated[int | None, typer.Option(help="only the first N clips of the split")] = None,
+    smoothness: Annotated[bool, typer.Option(help="also the mean joint speed at 30/60/120/240 fps")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
 ) -> None:
-    """Reconstruction errors through the encoder alone on a split's 128-frame clips (BENCHMARKS.md section 3)."""
-    from nemf_core.bench.recon import benchmark_reconstruction
+    """Reconstruction errors on a split's 128-frame clips (BENCHMARKS.md section 3), encoder only or with TTO."""
+    from nemf_core.bench.recon import SUPER_SAMPLING_FPS, benchmark_reconstruction
     from nemf_core.checkpoint import load_checkpoint
     from nemf_core.data.dataset import DatasetFolder
 
     model = load_checkpoint(checkpoint, parts=("prior", "gmp"))
-    res = benchmark_reconstruction(model, DatasetFolder(data), split)
+    ds = DatasetFolder(data)
+    rows = []
+    for k, n in enumerate(int(x) for x in iterations.split(",")):
+        rows.append((n, benchmark_reconstruction(model, ds, split, iterations=n, limit=limit, smoothness=smoothness and k == 0)))
     if as_json:
-        typer.echo(json.dumps(res))
+        typer.echo(json.dumps({str(n): r for n, r in rows}) if len(rows) > 1 else json.dumps(rows[0][1]))
         return
-    typer.echo(f"reconstruction, encoder only, {res['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps")
-    typer.echo("| rotation (deg) | position (cm) | root orientation (deg) | translation (cm) |")
-    typer.echo("|---|---|---|---|")
-    typer.echo(f"| {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} | {res.get('translation_cm', float('nan')):.2f} |")
+    typer.echo(f"reconstruction, {rows[0][1]['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps")
+    typer.echo("| TTO iterations | rotation (deg) | position (cm) | root orientation (deg) | translation (cm) |")
+    typer.echo("|---|---|---|---|---|")
+    for n, res in rows:
+        typer.echo(f"| {n} | {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} | {res.get('translation_cm', float('nan')):.2f} |")
+    if smoothness:
+        first = rows[0][1]
+        typer.echo("| decoded at (fps) | " + " | ".join(f"{int(f)}" for f in SUPER_SAMPLING_FPS) + " |")
+        typer.echo("|---" * (len(SUPER_SAMPLING_FPS) + 1) + "|")
+        typer.echo("| mean joint speed (cm/s) | " + " | ".join(f"{first[f'speed_cm_s_{int(f)}fps']:.1f}" for f in SUPER_SAMPLING_FPS) + " |")
 
 
 @app.command()
