@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
@@ -62,18 +61,23 @@ class NeMFModel:
 
     def check_skeleton(self, skeleton: Skeleton) -> None:
         """Raise SkeletonMismatchError unless ``skeleton`` has the model's joints and hierarchy."""
-        ours = self.skeleton
-        if skeleton.names != ours.names:
-            missing = [n for n in ours.names if n not in skeleton.names]
-            extra = [n for n in skeleton.names if n not in ours.names]
-            detail = f"missing {missing}, unknown {extra}" if missing or extra else "same joints in another order"
-            raise SkeletonMismatchError(
-                f"the motion's skeleton ({skeleton.num_joints} joints) does not match the model's "
-                f"({ours.num_joints} joints): {detail}"
-            )
-        if skeleton.parents != ours.parents:
-            bad = [ours.names[j] for j in range(ours.num_joints) if skeleton.parents[j] != ours.parents[j]]
-            raise SkeletonMismatchError(f"the motion's hierarchy differs from the model's at joints {bad}")
+        check_skeleton(self.skeleton, skeleton)
+
+
+def check_skeleton(expected: Skeleton, skeleton: Skeleton) -> None:
+    """Raise SkeletonMismatchError unless ``skeleton`` has ``expected``'s joints (in order) and parents."""
+    ours = expected
+    if skeleton.names != ours.names:
+        missing = [n for n in ours.names if n not in skeleton.names]
+        extra = [n for n in skeleton.names if n not in ours.names]
+        detail = f"missing {missing}, unknown {extra}" if missing or extra else "same joints in another order"
+        raise SkeletonMismatchError(
+            f"the motion's skeleton ({skeleton.num_joints} joints) does not match the model's "
+            f"({ours.num_joints} joints): {detail}"
+        )
+    if skeleton.parents != ours.parents:
+        bad = [ours.names[j] for j in range(ours.num_joints) if skeleton.parents[j] != ours.parents[j]]
+        raise SkeletonMismatchError(f"the motion's hierarchy differs from the model's at joints {bad}")
 
 
 def build_networks(config: ModelConfig, skeleton: Skeleton, profile: SkeletonProfile, stats: dict | None):

@@ -16,6 +16,8 @@ from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
 
 from nemf_core.checkpoint import DEFAULT_CHECKPOINT, CheckpointError, read_metadata
+from nemf_core.skeleton import Skeleton
+from nemf_core.tasks.common import model_adapter
 from service import metrics as metrics_routes
 from service.jobs.monitor import JobMonitor
 from service.jobs.pool import WorkerPool
@@ -26,7 +28,7 @@ from service.middleware import RequestMiddleware
 from service.problems import install_handlers
 from service.routes import health, jobs, model, tasks
 from service.settings import Settings
-from service.state import ServiceState, metadata_model, require_api_key
+from service.state import ServiceState, require_api_key
 
 
 def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceState:
@@ -37,8 +39,8 @@ def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceSta
     state = ServiceState(settings, store)
     try:
         state.metadata = read_metadata(settings.checkpoint or DEFAULT_CHECKPOINT)
-        state.model_view = metadata_model(state.metadata)
-        state.skeleton = state.model_view.skeleton
+        state.skeleton = Skeleton.from_dict(state.metadata["skeleton"])
+        state.adapter = model_adapter(state.metadata)
     except (CheckpointError, KeyError, ValueError) as exc:
         state.model_error = f"cannot read the checkpoint: {exc}"
         return state

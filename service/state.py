@@ -9,8 +9,6 @@ from typing import Annotated
 
 from fastapi import Depends, Header, Request
 
-from nemf_core.checkpoint import NeMFModel
-from nemf_core.model.config import ModelConfig
 from nemf_core.skeleton import Skeleton
 from service.jobs.pool import WorkerPool
 from service.jobs.store import JobStore
@@ -29,17 +27,10 @@ class ServiceState:
     metadata: dict | None = None
     skeleton: Skeleton | None = None
     model_error: str | None = None
-    model_view: NeMFModel | None = None  # metadata only, no networks: for skeleton checks in the server
+    adapter: str | None = None  # the training data's adapter, to accept motions on its raw skeleton
 
     def clip_length(self) -> int:
         return int(self.metadata["clip_length"])
-
-
-def metadata_model(metadata: dict) -> NeMFModel:
-    """A NeMFModel without networks, normalizer or profile: enough for ``check_skeleton`` and the
-    adapter step of ``nemf_core.tasks.common.to_model_skeleton``, which read only skeleton and metadata."""
-    skeleton = Skeleton.from_dict(metadata["skeleton"])
-    return NeMFModel(ModelConfig.from_dict(metadata["config"]), skeleton, None, None, None, None, metadata)
 
 
 def get_state(request: Request) -> ServiceState:

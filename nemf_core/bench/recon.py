@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from nemf_core.checkpoint import NeMFModel
 from nemf_core.data.dataset import DatasetFolder
-from nemf_core.features import ROTATION, integrate_root_velocity, local_features, motion_tensors_from_outputs
+from nemf_core.features import (
+    ROTATION,
+    integrate_root_velocity,
+    local_features,
+    local_rotations_from_global,
+    motion_tensors_from_outputs,
+)
 from nemf_core.kinematics import positions_from_global_rotations
 from nemf_core.rotations import geodesic_distance, sixd_to_matrix
 from nemf_core.training.data import iterate_batches, load_clips
-from nemf_core.features import local_rotations_from_global
 
 
 def _geodesic_deg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

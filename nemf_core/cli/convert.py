@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from nemf_core.errors import MotionFormatError
+from nemf_core.cli.errors import user_errors
+
 from nemf_core.io import json_motion, load_motion, save_motion
 
 
@@ -23,12 +24,9 @@ def convert(
 ) -> None:
     """Convert a motion between BVH and JSON (the format is chosen by each file's extension)."""
     options = {"units": units, "up_axis": up_axis} if src.suffix.lower() == ".bvh" else {}
-    try:
+    with user_errors():
         motion = load_motion(src, **options)
         if out_units:
             motion = motion.to_units(out_units)
         save_motion(motion, dst, **({"rotation_format": rotation_format} if dst.suffix.lower() == ".json" else {}))
-    except (MotionFormatError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"{src} -> {dst}: {motion.num_frames} frames, {motion.skeleton.num_joints} joints, {motion.fps:g} fps")

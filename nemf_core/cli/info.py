@@ -8,19 +8,18 @@ from typing import Annotated
 
 import typer
 
+from nemf_core.cli.errors import user_errors
+
 
 def info(
     checkpoint: Annotated[Path | None, typer.Option(help="checkpoint file (default: the bundled model)")] = None,
     stats: Annotated[bool, typer.Option("--stats/--no-stats", help="include the normalization statistics")] = False,
 ) -> None:
     """Print a checkpoint's metadata (config, skeleton, data provenance and license, metrics) as JSON."""
-    from nemf_core.checkpoint import DEFAULT_CHECKPOINT, CheckpointError, read_metadata
+    from nemf_core.checkpoint import DEFAULT_CHECKPOINT, read_metadata
 
-    try:
+    with user_errors():
         meta = read_metadata(checkpoint or DEFAULT_CHECKPOINT)
-    except CheckpointError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     if not stats:
         meta = {k: v for k, v in meta.items() if k != "stats"}
     typer.echo(json.dumps({"path": str(checkpoint or DEFAULT_CHECKPOINT), **meta}, indent=2))

@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+from nemf_core.cli.errors import user_errors
+
 CheckpointOpt = Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")]
 
 
@@ -34,20 +36,16 @@ def reconstruct(
     checkpoint: CheckpointOpt = None,
 ) -> None:
     """Re-express a motion through the NeMF prior: encode, refine by test-time optimization, decode."""
-    from nemf_core.checkpoint import CheckpointError, SkeletonMismatchError, load_checkpoint
-    from nemf_core.errors import MotionFormatError
+    from nemf_core.checkpoint import load_checkpoint
     from nemf_core.io import load_motion, save_motion
     from nemf_core.tasks.reconstruct import reconstruct as run
 
-    try:
+    with user_errors():
         model = load_checkpoint(checkpoint)
         motion = load_motion(src, **({"units": units} if src.suffix.lower() == ".bvh" else {"skeleton": None}))
         with progress_bar(iterations) as progress:
             out = run(model, motion, iterations=iterations, fps=fps, callback=progress)
         save_motion(out, dst)
-    except (MotionFormatError, CheckpointError, SkeletonMismatchError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"{src} -> {dst}: {out.num_frames} frames at {out.fps:g} fps, {iterations} iterations")
 
 
@@ -58,21 +56,17 @@ def inbetween(
     checkpoint: CheckpointOpt = None,
 ) -> None:
     """Fill the frames between keyframes with motion from the prior; the keyframes come back exactly."""
-    from nemf_core.checkpoint import CheckpointError, load_checkpoint
-    from nemf_core.errors import MotionFormatError
+    from nemf_core.checkpoint import load_checkpoint
     from nemf_core.io import keyframes as kfio
     from nemf_core.io import save_motion
     from nemf_core.tasks.inbetween import inbetween as run
 
-    try:
+    with user_errors():
         model = load_checkpoint(checkpoint)
         kf = kfio.load(keyframes, model.skeleton, max_length=model.clip_length, fps=model.fps)
         with progress_bar(iterations) as progress:
             out = run(model, kf, iterations=iterations, callback=progress)
         save_motion(out.to_units("cm") if dst.suffix.lower() == ".bvh" else out, dst)
-    except (MotionFormatError, CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes, {iterations} iterations")
 
 
@@ -109,14 +103,11 @@ def sample(
     checkpoint: CheckpointOpt = None,
 ) -> None:
     """New motions from the prior (z ~ N(0, I)), with translation from the GMP."""
-    from nemf_core.checkpoint import CheckpointError, load_checkpoint
+    from nemf_core.checkpoint import load_checkpoint
     from nemf_core.synthesis import sample_motions
 
-    try:
+    with user_errors():
         paths = _write_all(sample_motions(load_checkpoint(checkpoint), count, seed, fps), out_dir, "sample", as_json)
-    except (CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"wrote {len(paths)} motions to {out_dir}")
 
 
@@ -131,16 +122,12 @@ def interpolate(
     checkpoint: CheckpointOpt = None,
 ) -> None:
     """Decode the latent line between two motions."""
-    from nemf_core.checkpoint import CheckpointError, load_checkpoint
-    from nemf_core.errors import MotionFormatError
+    from nemf_core.checkpoint import load_checkpoint
     from nemf_core.tasks.blend import interpolate as run
 
-    try:
+    with user_errors():
         motions = run(load_checkpoint(checkpoint), _load_input(a, units), _load_input(b, units), steps, iterations)
         paths = _write_all(motions, out_dir, "interp", as_json)
-    except (MotionFormatError, CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"wrote {len(paths)} motions to {out_dir}")
 
 
@@ -153,17 +140,13 @@ def compose(
     checkpoint: CheckpointOpt = None,
 ) -> None:
     """Swap z_g: the body motion of LOCAL with the root orientation of GLOBAL, translation from the GMP."""
-    from nemf_core.checkpoint import CheckpointError, load_checkpoint
-    from nemf_core.errors import MotionFormatError
+    from nemf_core.checkpoint import load_checkpoint
     from nemf_core.io import save_motion
     from nemf_core.tasks.blend import compose as run
 
-    try:
+    with user_errors():
         out = run(load_checkpoint(checkpoint), _load_input(local, units), _load_input(global_, units), iterations)
         save_motion(out.to_units("cm") if dst.suffix.lower() == ".bvh" else out, dst)
-    except (MotionFormatError, CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"wrote {dst}")
 
 
@@ -175,17 +158,13 @@ def fit(
     units: Annotated[str, typer.Option(help="length unit of a BVH input")] = "cm",
 ) -> None:
     """Fit a single-motion NeMF (no trained prior: any skeleton, any length) and render it at any fps."""
-    from nemf_core.errors import MotionFormatError
     from nemf_core.io import save_motion
     from nemf_core.tasks.fit import FitConfig, fit_motion
 
-    try:
+    with user_errors():
         motion = _load_input(src, units)
         total = iterations or FitConfig().iterations_for(motion.num_frames)
         with progress_bar(total, "fitting") as progress:
             out = fit_motion(motion, fps=fps, iterations=total, callback=progress)
         save_motion(out, dst)
-    except (MotionFormatError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"{src} -> {dst}: {out.num_frames} frames at {out.fps:g} fps, {out.skeleton.num_joints} joints")

@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+from nemf_core.cli.errors import user_errors
+
 app = typer.Typer(help="Train the NeMF prior and global motion predictor.", no_args_is_help=True)
 
 ConfigOpt = Annotated[str, typer.Option("--config", help="model config: default (CPU-sized) or paper")]
@@ -47,11 +49,8 @@ def _run(kind, config, data, out, epochs, bf16, device, max_minutes, seed, threa
     tcfg = TRAIN_CONFIGS[config]
     changes = {k: v for k, v in dict(epochs=epochs, bf16=bf16, seed=seed, lr=lr).items() if v is not None}
     tcfg = replace(tcfg, **changes)
-    try:
+    with user_errors():
         summary = train(Run(kind, data, out, _model_config(config, overrides), tcfg, device=device, max_minutes=max_minutes))
-    except ValueError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(json.dumps({k: summary[k] for k in ("kind", "resumed_from", "epochs_done", "best_val")}))
 
 
@@ -79,13 +78,10 @@ def bundle(
     half: Annotated[bool, typer.Option("--half/--full", help="store weights as float16 (half the size)")] = False,
 ) -> None:
     """Combine a prior and a GMP trained on the same dataset into one checkpoint."""
-    from nemf_core.checkpoint import CheckpointError, bundle_checkpoints
+    from nemf_core.checkpoint import bundle_checkpoints
 
-    try:
+    with user_errors():
         path = bundle_checkpoints(prior_ckpt, gmp_ckpt, out, half=half)
-    except CheckpointError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 

@@ -209,7 +209,6 @@ def _parse_motion_block(lines: list[str], start: int, num_channels: int) -> tupl
         if len(tokens) != num_channels:
             raise BVHError(f"frame has {len(tokens)} values, the hierarchy has {num_channels} channels", line=k + 1)
         rows.append(tokens)
-        last = k + 1
     if len(rows) < num_frames:
         raise BVHError(f"file has {len(rows)} frame lines, Frames says {num_frames}", line=len(lines))
     if not rows:

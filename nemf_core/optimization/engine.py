@@ -15,7 +15,6 @@ import torch
 
 from nemf_core.checkpoint import NeMFModel
 from nemf_core.features import pelvis_frame_kinematics
-from nemf_core.kinematics import positions_from_global_rotations
 from nemf_core.optimization.targets import Targets
 from nemf_core.rotations import geodesic_distance
 from nemf_core.synthesis import decode_tensors

@@ -8,11 +8,12 @@ import numpy as np
 import torch
 
 from nemf_core.adapters import ADAPTERS, get_adapter
-from nemf_core.checkpoint import NeMFModel
+from nemf_core.checkpoint import NeMFModel, check_skeleton
 from nemf_core.features import compute_features
 from nemf_core.motion import Motion
 from nemf_core.motion_ops import face_forward, resample
 from nemf_core.rotations import matrix_to_quat, quat_multiply, quat_to_matrix
+from nemf_core.skeleton import Skeleton
 
 
 class TaskInputError(ValueError):
@@ -33,20 +34,28 @@ class Canonical:
     units: str
 
 
-def to_model_skeleton(model: NeMFModel, motion: Motion) -> Motion:
-    """The motion on the model's skeleton: as is, or through the training data's adapter (which, for
-    the Bandai data, drops ``joint_Root``). Raises SkeletonMismatchError otherwise."""
-    if motion.skeleton.names != model.skeleton.names:
-        adapter = model.metadata.get("data", {}).get("adapter")
-        if adapter in ADAPTERS:
-            try:
-                prepared = get_adapter(adapter).prepare(motion)
-            except ValueError:
-                prepared = motion
-            if prepared.skeleton.names == model.skeleton.names:
-                return prepared
-    model.check_skeleton(motion.skeleton)
+def onto_skeleton(motion: Motion, skeleton: Skeleton, adapter: str | None = None) -> Motion:
+    """The motion on ``skeleton``: as is, or through the named dataset adapter (which, for the Bandai
+    data, drops ``joint_Root``). Raises SkeletonMismatchError otherwise."""
+    if motion.skeleton.names != skeleton.names and adapter in ADAPTERS:
+        try:
+            prepared = get_adapter(adapter).prepare(motion)
+        except ValueError:
+            prepared = motion
+        if prepared.skeleton.names == skeleton.names:
+            return prepared
+    check_skeleton(skeleton, motion.skeleton)
     return motion
+
+
+def model_adapter(metadata: dict) -> str | None:
+    """The dataset adapter a checkpoint's training data used (None if unknown)."""
+    return metadata.get("data", {}).get("adapter")
+
+
+def to_model_skeleton(model: NeMFModel, motion: Motion) -> Motion:
+    """The motion on the model's skeleton, through its training data's adapter where needed."""
+    return onto_skeleton(motion, model.skeleton, model_adapter(model.metadata))
 
 
 def canonicalize(model: NeMFModel, motion: Motion) -> Canonical:

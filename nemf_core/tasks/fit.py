@@ -15,9 +15,9 @@ from nemf_core.features import (
     motion_tensors_from_outputs,
 )
 from nemf_core.kinematics import positions_from_global_rotations
+from nemf_core.model.field import clip_times
 from nemf_core.model.single import SingleMotionField, bands_for_length
 from nemf_core.motion import Motion
-from nemf_core.motion_ops import up_index
 from nemf_core.optimization.engine import ProgressCallback
 from nemf_core.rotations import geodesic_distance, quat_to_matrix, sixd_to_matrix
 from nemf_core.tasks.common import TaskInputError
@@ -41,11 +41,6 @@ class FitConfig:
 
     def iterations_for(self, num_frames: int) -> int:
         return min(self.max_iterations, max(1, round(self.iterations_per_32_frames * num_frames / 32)))
-
-
-def _times(num_frames: int, step: float = 1.0) -> torch.Tensor:
-    i = torch.arange(0, num_frames - 1 + 1e-9, step, dtype=torch.float64)
-    return (2.0 * i / num_frames - 1.0).float()
 
 
 def fit_motion(
@@ -73,12 +68,11 @@ def fit_motion(
     G_true = sixd_to_matrix(feats[..., ROTATION])
     P_true = feats[..., :3]
     vel_true = forward_difference(root, m.fps, dim=0)
-    up = up_index(sk.up_axis)
     net = SingleMotionField(J, bands_for_length(T), config.width, config.layers)
     n_iter = iterations if iterations is not None else config.iterations_for(T)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(n_iter, 1), eta_min=config.lr * 0.01)
-    t = _times(T)
+    t = clip_times(T, T)
     for it in range(n_iter):
         if should_stop is not None and should_stop():
             break
@@ -102,7 +96,8 @@ def fit_motion(
             callback(it + 1, n_iter, float(loss.detach()))
     out_fps = fps or m.fps
     with torch.no_grad():
-        out = net(_times(T, step=m.fps / out_fps))
+        frames = int(round((T - 1) * out_fps / m.fps)) + 1  # the input's span, last frame included
+        out = {k: v[:frames] for k, v in net(clip_times(T, T, step=m.fps / out_fps)).items()}
         trans = integrate_root_velocity(out["velocity"], out["height"], out_fps, sk.up_axis, root[0])
         local, root_pos = motion_tensors_from_outputs(out["rot6"], out["root6"], trans, sk.parents)
     return motion_from_tensors(local, root_pos, sk, out_fps).to_units(units)

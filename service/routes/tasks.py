@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 
 from nemf_core.motion import Motion
-from nemf_core.tasks.common import to_model_skeleton
+from nemf_core.tasks.common import onto_skeleton
 from nemf_core.tasks.fit import FitConfig
 from service import schemas
 from service.body import decode_text, parse_json, read_body
@@ -64,7 +64,7 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
         if frames > s.max_frames:
             raise invalid(name, f"{frames} frames at {fps:g} fps is more than the limit of {s.max_frames}")
         if spec["kind"] != "fit":
-            to_model_skeleton(state.model_view, value)  # SkeletonMismatchError -> 422
+            onto_skeleton(value, state.skeleton, state.adapter)  # SkeletonMismatchError -> 422
     opts = spec["options"]
     if spec["kind"] == "fit" and "iterations" not in opts:
         opts["iterations"] = min(FitConfig().iterations_for(decoded["motion"].num_frames), s.max_iterations)
