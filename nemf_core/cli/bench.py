@@ -99,3 +99,8 @@ def speed(
             a, b = (seconds_per_iteration(model, with_gmp, bf16, iterations) for bf16 in (False, True))
             part = "decoder + GMP" if with_gmp else "decoder"
             typer.echo(f"| {name} | {part} | {a:.4f} | {b:.4f} | x{a / b:.2f} | {600 * a:.0f} / {600 * b:.0f} |")
+
+
+from nemf_core.cli.bench_service import service
+
+app.command("service")(service)
