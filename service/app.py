@@ -1,5 +1,7 @@
 """The FastAPI application: ``create_app(settings)``. The lifespan opens the job store, reads the model's
-metadata, starts the worker pool and the job monitor, and stops them on shutdown.
+metadata, starts the worker pool and the job monitor, and stops them on shutdown: the pool drains,
+giving running jobs ``settings.drain_timeout_s`` to finish before it re-queues them. A job store that
+fails while serving (read-only, disk full) answers 503 (``service.store_errors``).
 
 When ``settings.api_key`` is set, the key guards every route but ``/health/*``: the API, ``/metrics``
 and the documentation (``/docs``, ``/redoc``, ``/openapi.json``; the browser pages then need a client that
@@ -29,6 +31,7 @@ from service.problems import install_handlers
 from service.routes import health, jobs, model, tasks
 from service.settings import Settings
 from service.state import ServiceState, require_api_key
+from service.store_errors import install_store_handler
 
 
 def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceState:
@@ -86,7 +89,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             if state.pool is not None:
-                state.pool.stop()
+                state.pool.stop(settings.drain_timeout_s)
             monitor.stop()
 
     app = FastAPI(
@@ -100,6 +103,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.metrics = metrics
     install_handlers(app)
+    install_store_handler(app)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"],
                            expose_headers=["Location", "Retry-After", "X-Request-ID"])

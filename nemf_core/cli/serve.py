@@ -1,7 +1,14 @@
-"""``nemf serve``: run the HTTP service with uvicorn (the ``service`` package is imported only here)."""
+"""``nemf serve``: run the HTTP service with uvicorn (the ``service`` package is imported only here).
+
+SIGTERM drains: uvicorn stops accepting connections and gives open requests up to
+``NEMF_DRAIN_TIMEOUT_S``, then the worker pool gives running jobs as long before it re-queues them; the
+process then exits with status 0.
+"""
 
 from __future__ import annotations
 
+import signal
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -26,5 +33,12 @@ def serve(
     settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
     # the app logs JSON lines (one per request, one per job change): uvicorn's own messages go to the same
     # root logger (log_config=None) and its plain access log is off
+    # uvicorn restores this handler after its graceful shutdown and raises the captured SIGTERM again
+    signal.signal(signal.SIGTERM, _exit_cleanly)
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=settings.log_level.lower(),
-                log_config=None, access_log=False)
+                log_config=None, access_log=False, timeout_graceful_shutdown=settings.drain_timeout_s)
+
+
+def _exit_cleanly(signum, frame) -> None:
+    """SIGTERM outside uvicorn's own handling (before start-up, after a graceful shutdown): exit 0."""
+    sys.exit(0)

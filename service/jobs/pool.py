@@ -2,8 +2,13 @@
 
 A supervisor thread checks the workers every ``CHECK_S`` seconds. A dead worker is replaced, and the
 job it held is marked failed ("worker died"), not retried: a job that killed one worker (out of memory,
-a native crash) would likely kill the next. Every ``PURGE_S`` seconds it also deletes finished jobs older
-than the retention time.
+a native crash) would likely kill the next. While the store is unavailable the replacement still starts,
+and the failure is recorded once the store is back. Every ``PURGE_S`` seconds it also deletes finished
+jobs older than the retention time.
+
+Each worker has its own stop Event: a worker killed while holding an Event's internal lock cannot block
+the others. ``stop(drain_timeout_s)`` drains: no worker claims another job, running jobs get up to the
+drain timeout to finish, and those still running are then interrupted and put back in the queue.
 """
 
 from __future__ import annotations
@@ -14,14 +19,14 @@ import threading
 import time
 from dataclasses import dataclass
 
-from service.jobs.store import JobStore
+from service.jobs.store import JobStore, StoreUnavailableError
 from service.jobs.worker import worker_main
 from service.logs import json_logging
 from service.settings import Settings
 
 CHECK_S = 1.0
 PURGE_S = 60.0
-STOP_GRACE_S = 5.0
+STOP_GRACE_S = 5.0  # the default drain timeout
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +35,7 @@ log = logging.getLogger(__name__)
 class _Slot:
     process: multiprocessing.process.BaseProcess
     loaded: object  # multiprocessing Event, set once the worker has loaded the checkpoint
+    stop: object  # multiprocessing Event: claim no more jobs, exit when idle
 
 
 class WorkerPool:
@@ -39,8 +45,8 @@ class WorkerPool:
         """``restarts``: a Prometheus counter (or anything with ``inc()``) counting replaced workers."""
         self.settings, self.store, self._restarts = settings, store, restarts
         self._ctx = multiprocessing.get_context("spawn")
-        self._stop = self._ctx.Event()
         self._halt = threading.Event()
+        self._dead: set[int] = set()  # pids of dead workers whose jobs are not yet marked failed
         self._slots: list[_Slot] = []
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
@@ -54,12 +60,12 @@ class WorkerPool:
 
     def _spawn(self) -> _Slot:
         s = self.settings
-        loaded = self._ctx.Event()
+        loaded, stop = self._ctx.Event(), self._ctx.Event()
         args = (None if s.checkpoint is None else str(s.checkpoint), str(s.database), s.threads_per_worker,
-                s.job_timeout_s, loaded, self._stop, s.log_level if json_logging() else None)
+                s.job_timeout_s, loaded, stop, s.log_level if json_logging() else None)
         proc = self._ctx.Process(target=worker_main, args=args, name="nemf-worker", daemon=True)
         proc.start()
-        return _Slot(proc, loaded)
+        return _Slot(proc, loaded, stop)
 
     def pids(self) -> list[int]:
         with self._lock:
@@ -76,18 +82,25 @@ class WorkerPool:
             return bool(self._slots) and all(s.process.is_alive() and s.loaded.is_set() for s in self._slots)
 
     def check(self) -> None:
-        """Replace dead workers, failing the job each held."""
+        """Replace dead workers, then fail the job each held (later, if the store is unavailable)."""
         with self._lock:
             for i, slot in enumerate(self._slots):
                 if self._halt.is_set() or slot.process.is_alive():
                     continue
-                pid, code = slot.process.pid, slot.process.exitcode
-                failed = self.store.fail_running("worker died", worker_pid=pid)
-                log.warning("worker %s died (exit code %s, %d job(s) failed); starting another", pid, code, failed)
+                log.warning("worker %s died (exit code %s); starting another", slot.process.pid, slot.process.exitcode)
+                self._dead.add(slot.process.pid)
                 self._slots[i] = self._spawn()
                 self.replaced += 1
                 if self._restarts is not None:
                     self._restarts.inc()
+            for pid in sorted(self._dead):
+                try:
+                    failed = self.store.fail_running("worker died", worker_pid=pid)
+                except StoreUnavailableError as exc:
+                    log.warning("job store unavailable, the job of dead worker %s fails later: %s", pid, exc)
+                    return
+                self._dead.discard(pid)
+                log.warning("worker %s died: %d job(s) failed", pid, failed)
 
     def _supervise(self) -> None:
         waited = 0.0
@@ -101,20 +114,28 @@ class WorkerPool:
             except Exception:  # keep supervising whatever happens
                 log.exception("pool supervisor error")
 
-    def stop(self) -> None:
-        """Stop the workers: idle ones exit at once; after a grace period the rest are terminated and
-        their jobs failed ("server stopped while running")."""
+    def stop(self, drain_timeout_s: float = STOP_GRACE_S) -> None:
+        """Drain and stop the workers: idle ones exit at once, busy ones when their job ends; after
+        ``drain_timeout_s`` the rest are terminated and their jobs put back in the queue."""
         self._halt.set()
-        self._stop.set()
         if self._thread is not None:
             self._thread.join()
-        deadline = time.monotonic() + STOP_GRACE_S
+        deadline = time.monotonic() + drain_timeout_s
         with self._lock:
+            for slot in self._slots:
+                slot.stop.set()
             for slot in self._slots:
                 slot.process.join(max(0.0, deadline - time.monotonic()))
             for slot in self._slots:
                 if slot.process.is_alive():
                     slot.process.terminate()
                     slot.process.join()
-                    self.store.fail_running("server stopped while running", worker_pid=slot.process.pid)
+                    self._requeue(slot.process.pid)
             self._slots = []
+
+    def _requeue(self, pid: int) -> None:
+        try:
+            n = self.store.requeue_running(pid)
+            log.warning("worker %s stopped before its job ended: %d job(s) queued again", pid, n)
+        except StoreUnavailableError as exc:  # left running: the next start fails it
+            log.error("worker %s stopped mid-job and the store is unavailable: %s", pid, exc)

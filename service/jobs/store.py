@@ -6,7 +6,11 @@ worker process makes its own. Job states: ``queued -> running -> succeeded | fai
 
 Restart policy: a job found ``running`` when the server starts was held by a process that no longer
 exists; it is marked failed ("server restarted while running"), not re-run, because a job that crashed
-its process could crash the next one. Queued jobs survive restarts and run.
+its process could crash the next one. Queued jobs survive restarts and run. A job the server itself
+interrupted while draining (``requeue_running``) goes back to the queue.
+
+Storage failures (a read-only file, a full disk, a corrupt or locked database) raise
+``StoreUnavailableError`` from every method, which the service answers with 503.
 """
 
 from __future__ import annotations
@@ -55,6 +59,10 @@ class QueueFullError(Exception):
 
 class IdempotencyConflictError(Exception):
     """An Idempotency-Key was reused with a different request body."""
+
+
+class StoreUnavailableError(Exception):
+    """The database cannot be read or written (read-only, disk full, locked, corrupt); worth a retry later."""
 
 
 @dataclass(frozen=True)
@@ -111,10 +119,20 @@ class JobStore:
 
     @contextmanager
     def _connect(self):
-        db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        """A connection, closed afterwards; SQLite's storage errors become StoreUnavailableError."""
+        try:
+            db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        except sqlite3.Error as exc:
+            raise StoreUnavailableError(f"cannot open the job database: {exc}") from exc
         db.row_factory = sqlite3.Row
         try:
             yield db
+        except (sqlite3.OperationalError, sqlite3.InternalError) as exc:
+            raise StoreUnavailableError(f"job database error: {exc}") from exc
+        except sqlite3.DatabaseError as exc:
+            if type(exc) is not sqlite3.DatabaseError:  # IntegrityError, ProgrammingError: a bug, not storage
+                raise
+            raise StoreUnavailableError(f"job database error: {exc}") from exc
         finally:
             db.close()
 
@@ -127,7 +145,8 @@ class JobStore:
                 yield db
                 db.execute("COMMIT")
             except BaseException:
-                db.execute("ROLLBACK")
+                if db.in_transaction:  # a failed COMMIT may have rolled back already
+                    db.execute("ROLLBACK")
                 raise
 
     def create(self, kind: str, spec: dict, queue_limit: int, idempotency_key: str | None = None,
@@ -240,6 +259,24 @@ class JobStore:
             sql = f"UPDATE jobs SET status = 'failed', error = ?, finished_at = ? WHERE {where}"
             cur = db.execute(sql, (error, time.time(), *args))
             return cur.rowcount
+
+    def requeue_running(self, worker_pid: int) -> int:
+        """Put the jobs held by ``worker_pid`` back in the queue (progress cleared) after the server
+        interrupted them; those with a pending cancel request become ``cancelled``. Returns how many."""
+        with self._transaction() as db:
+            now = time.time()
+            cur = db.execute(
+                "UPDATE jobs SET status = 'cancelled', finished_at = ?"
+                " WHERE status = 'running' AND worker_pid = ? AND cancel_requested = 1",
+                (now, worker_pid),
+            )
+            cancelled = cur.rowcount
+            cur = db.execute(
+                "UPDATE jobs SET status = 'queued', started_at = NULL, worker_pid = NULL, iteration = NULL,"
+                " total = NULL, loss = NULL WHERE status = 'running' AND worker_pid = ?",
+                (worker_pid,),
+            )
+            return cancelled + cur.rowcount
 
     def purge_finished(self, older_than_s: float) -> int:
         """Delete finished jobs (with their results) that finished more than ``older_than_s`` ago."""

@@ -3,24 +3,42 @@
 A worker never crashes on a job: every exception from ``run_job`` becomes a failed job with a message.
 Progress goes to the store every ``PROGRESS_EVERY`` iterations (and on the last); the cancel flag is
 read at most every ``CANCEL_POLL_S`` seconds.
+
+Faults around a worker: while the store is unavailable (read-only, disk full) progress is skipped, the
+job keeps running and its outcome is written once the store takes it again (retried every
+``STORE_RETRY_S`` seconds). A worker whose server has exited (killed without a chance to stop its pool)
+abandons its job unrecorded and exits; the next server start fails that job ("server restarted while
+running"), as for any job it finds running.
 """
 
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
+import signal
 import time
+from collections.abc import Callable
+from functools import partial
 
 from nemf_core.checkpoint import SkeletonMismatchError
 from nemf_core.errors import MotionFormatError
 from nemf_core.tasks.common import TaskInputError
-from service.jobs.store import Job, JobStore
+from service.jobs.store import Job, JobStore, StoreUnavailableError
 
 PROGRESS_EVERY = 5
 CANCEL_POLL_S = 0.2
 IDLE_POLL_S = 0.1
+STORE_RETRY_S = 1.0
 
 log = logging.getLogger(__name__)
+
+
+def parent_alive() -> bool:
+    """False once the process that spawned this one (the server) has exited; True in a process that
+    was not spawned by ``multiprocessing``."""
+    parent = multiprocessing.parent_process()
+    return parent is None or parent.is_alive()
 
 
 class ProgressWriter:
@@ -31,16 +49,21 @@ class ProgressWriter:
 
     def __call__(self, iteration: int, total: int, loss: float) -> None:
         if iteration % self.every == 0 or iteration == total or iteration == 1:
-            self.store.update_progress(self.job_id, iteration, total, loss)
+            try:
+                self.store.update_progress(self.job_id, iteration, total, loss)
+            except StoreUnavailableError:  # progress is best effort; the job goes on
+                pass
 
 
 class StopCheck:
-    """The ``should_stop()`` of a job: True once its cancel flag is set or it has run ``timeout_s``."""
+    """The ``should_stop()`` of a job: True once its cancel flag is set, it has run ``timeout_s``, or
+    ``server_alive()`` says the server is gone (``orphaned``)."""
 
-    def __init__(self, store: JobStore, job_id: str, timeout_s: float, poll_s: float = CANCEL_POLL_S):
-        self.store, self.job_id, self.poll_s = store, job_id, poll_s
+    def __init__(self, store: JobStore, job_id: str, timeout_s: float, poll_s: float = CANCEL_POLL_S,
+                 server_alive: Callable[[], bool] = parent_alive):
+        self.store, self.job_id, self.poll_s, self.server_alive = store, job_id, poll_s, server_alive
         self.deadline = time.monotonic() + timeout_s
-        self.cancelled = self.timed_out = False
+        self.cancelled = self.timed_out = self.orphaned = False
         self._next_poll = 0.0
 
     def __call__(self) -> bool:
@@ -49,8 +72,12 @@ class StopCheck:
             self.timed_out = True
         elif now >= self._next_poll:
             self._next_poll = now + self.poll_s
-            self.cancelled = self.store.cancel_requested(self.job_id)
-        return self.cancelled or self.timed_out
+            self.orphaned = not self.server_alive()
+            try:
+                self.cancelled = self.store.cancel_requested(self.job_id)
+            except StoreUnavailableError:  # ask again at the next poll
+                pass
+        return self.cancelled or self.timed_out or self.orphaned
 
 
 def error_document(exc: BaseException) -> dict:
@@ -65,26 +92,54 @@ def error_document(exc: BaseException) -> dict:
     return {"title": "Job failed", "detail": f"{type(exc).__name__}: {exc}"}
 
 
-def execute(model, store: JobStore, job: Job, timeout_s: float) -> None:
-    """Run one claimed job and record its outcome: succeeded, failed or cancelled."""
+def execute(model, store: JobStore, job: Job, timeout_s: float, server_alive: Callable[[], bool] = parent_alive) -> None:
+    """Run one claimed job and record its outcome (succeeded, failed or cancelled), waiting for the
+    store if it is unavailable; nothing is recorded once the server is gone."""
     from service.jobs.runner import run_job
 
-    stop = StopCheck(store, job.id, timeout_s)
+    stop = StopCheck(store, job.id, timeout_s, server_alive=server_alive)
     try:
         result = run_job(model, job.spec, ProgressWriter(store, job.id), stop)
     except Exception as exc:  # any input may be bad; the worker must survive it
         log.info("job %s failed: %s", job.id, exc)
-        store.fail(job.id, error_document(exc))
-        return
-    if stop.timed_out:
-        store.fail(job.id, {"title": "Job timed out", "detail": f"the job ran longer than {timeout_s:g} s"})
-    elif stop.cancelled:
-        store.mark_cancelled(job.id)
+        write = partial(store.fail, job.id, error_document(exc))
     else:
+        write = _outcome(store, job.id, stop, result, timeout_s)
+    if stop.orphaned:
+        log.warning("job %s abandoned: the server has exited", job.id)
+        return
+    persist(write, server_alive)
+
+
+def _outcome(store: JobStore, job_id: str, stop: StopCheck, result: dict, timeout_s: float) -> Callable[[], None]:
+    """The store write that records how a job that ran to its end (or its stop) came out."""
+    if stop.timed_out:
+        return partial(store.fail, job_id, {"title": "Job timed out", "detail": f"the job ran longer than {timeout_s:g} s"})
+    if stop.cancelled:
+        return partial(store.mark_cancelled, job_id)
+    return partial(_succeed, store, job_id, result)
+
+
+def _succeed(store: JobStore, job_id: str, result: dict) -> None:
+    try:
+        store.succeed(job_id, result)
+    except ValueError as exc:  # a result with NaN or Infinity is not JSON
+        store.fail(job_id, {"title": "Job failed", "detail": f"the result could not be stored: {exc}"})
+
+
+def persist(write: Callable[[], None], server_alive: Callable[[], bool] = parent_alive,
+            retry_s: float = STORE_RETRY_S) -> bool:
+    """Call ``write`` until the store takes it, every ``retry_s`` seconds while it is unavailable.
+    Gives up (False) only when the server is gone."""
+    while True:
         try:
-            store.succeed(job.id, result)
-        except ValueError as exc:  # a result with NaN or Infinity is not JSON
-            store.fail(job.id, {"title": "Job failed", "detail": f"the result could not be stored: {exc}"})
+            write()
+            return True
+        except StoreUnavailableError as exc:
+            log.warning("job store unavailable, retrying in %g s: %s", retry_s, exc)
+        if not server_alive():
+            return False
+        time.sleep(retry_s)
 
 
 def worker_main(checkpoint: str | None, database: str, threads: int, timeout_s: float, loaded, stop,
@@ -98,19 +153,35 @@ def worker_main(checkpoint: str | None, database: str, threads: int, timeout_s: 
 
     if log_level is not None:
         configure_logging(log_level)
+    # Ctrl-C reaches the whole process group: the server, not each worker, decides how jobs end
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     torch.set_num_threads(threads)
     model = load_checkpoint(checkpoint)
-    store = JobStore(database)
+    store = _open_store(database, stop)
     loaded.set()
     pid = os.getpid()
-    while not stop.is_set():
+    while not stop.is_set() and parent_alive():
         try:
             job = store.claim(pid)
             if job is None:
                 stop.wait(IDLE_POLL_S)
                 continue
             execute(model, store, job, timeout_s)
-        except Exception:  # the store was briefly unavailable (locked, disk): keep serving
-            log.exception("worker %d: store error", pid)
-            stop.wait(1.0)
+        except StoreUnavailableError as exc:  # read-only, disk full, locked: keep serving
+            log.warning("worker %d: job store unavailable: %s", pid, exc)
+            stop.wait(STORE_RETRY_S)
+        except Exception:
+            log.exception("worker %d: unexpected error", pid)
+            stop.wait(STORE_RETRY_S)
+
+
+def _open_store(database: str, stop) -> JobStore:
+    """The job store, retried while it cannot be opened (a replacement worker during a storage fault)."""
+    while True:
+        try:
+            return JobStore(database)
+        except StoreUnavailableError as exc:
+            log.warning("job store unavailable, retrying in %g s: %s", STORE_RETRY_S, exc)
+            if stop.wait(STORE_RETRY_S) or not parent_alive():
+                raise

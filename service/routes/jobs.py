@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, PlainTextResponse, StreamingResponse
 
 from nemf_core.io import bvh, json_motion
-from service.jobs.store import FINISHED, Job
+from service.jobs.store import FINISHED, Job, StoreUnavailableError
 from service.problems import Problem, error_responses, invalid
 from service.schemas import JobList, JobOut
 from service.state import StateDep
@@ -82,7 +82,10 @@ async def job_events(job_id: str, state: StateDep, request: Request) -> Streamin
             await asyncio.sleep(EVENTS_POLL_S)
             if await request.is_disconnected():
                 return
-            job = await run_in_threadpool(state.store.get, job_id)
+            try:
+                job = await run_in_threadpool(state.store.get, job_id)
+            except StoreUnavailableError:  # keep the stream open; the store may come back
+                continue
             if job is None:  # purged while streaming
                 return
 
