@@ -137,7 +137,29 @@ def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     return problem_response(Problem(500, "Internal error", "the server failed to handle this request", slug="internal"))
 
 
+def _document_validation_as_problems(app: FastAPI) -> None:
+    """Make the OpenAPI schema say what the handlers do: FastAPI documents a ``422`` of its own
+    (``application/json``, ``HTTPValidationError``) on every route with parameters; replace it with the
+    problem-details entry."""
+    generate = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = generate()  # cached on app.openapi_schema, edited in place once
+            for operation in (op for path in schema.get("paths", {}).values() for op in path.values()):
+                response = operation.get("responses", {}).get("422")
+                if response is not None and MEDIA_TYPE not in response.get("content", {}):
+                    response.update(error_responses(422)[422])
+            for name in ("HTTPValidationError", "ValidationError"):
+                schema.get("components", {}).get("schemas", {}).pop(name, None)
+        return app.openapi_schema
+
+    app.openapi = openapi
+
+
 def install_handlers(app: FastAPI) -> None:
+    """Map every error onto a problem-details response, and document request validation's 422 so."""
+    _document_validation_as_problems(app)
     app.add_exception_handler(Problem, lambda r, e: problem_response(e))
     app.add_exception_handler(MotionFormatError, _motion_format)  # BVHError too, with its line
     app.add_exception_handler(SkeletonMismatchError, _unusable)

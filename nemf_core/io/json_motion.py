@@ -57,6 +57,25 @@ def numeric_array(value, shape: tuple, field: str) -> np.ndarray:
     return arr
 
 
+def text_option(doc: dict, key: str, default: str) -> str:
+    """``doc[key]`` (``default`` when absent), which must be a string; else an error naming ``key``."""
+    value = doc.get(key, default)
+    if not isinstance(value, str):
+        raise _error(f"must be a string, got {value!r}", key)
+    return value
+
+
+def euler_options(doc: dict, fmt: str) -> tuple[str, bool]:
+    """``(euler_order, degrees)`` of a document, checked when ``fmt`` is ``euler``; errors name the field."""
+    order, angle_units = doc.get("euler_order", "ZXY"), doc.get("angle_units", "deg")
+    if fmt == "euler":
+        if angle_units not in ("deg", "rad"):
+            raise _error(f"must be 'deg' or 'rad', got {angle_units!r}", "angle_units")
+        if not isinstance(order, str) or order.upper() not in VALID_ORDERS:
+            raise _error(f"must be an Euler order like 'ZXY', got {order!r}", "euler_order")
+    return order, angle_units == "deg"
+
+
 def _has_bool(value) -> bool:
     """True if a nested list holds a boolean (numpy would silently read it as 0 or 1)."""
     if isinstance(value, bool):
@@ -138,6 +157,11 @@ def _skeleton_from_doc(doc: dict, units: str) -> Skeleton:
             raise _error("is required in the skeleton block", f"skeleton.{key}")
     offsets = numeric_array(block["offsets"], (J, 3), "skeleton.offsets")
     ends = block.get("end_sites", [])
+    if not isinstance(ends, list) or not all(isinstance(e, dict) for e in ends):
+        raise _error("must be a list of {joint, offset} objects", "skeleton.end_sites")
+    up_axis = block.get("up_axis", "y")
+    if not isinstance(up_axis, str):
+        raise _error(f"must be a string, got {up_axis!r}", "skeleton.up_axis")
     end_offsets = [numeric_array(e.get("offset"), (3,), f"skeleton.end_sites[{i}].offset") for i, e in enumerate(ends)]
     try:
         return Skeleton.from_dict(
@@ -148,7 +172,7 @@ def _skeleton_from_doc(doc: dict, units: str) -> Skeleton:
                 "end_sites": [{"joint": e.get("joint"), "offset": o} for e, o in zip(ends, end_offsets)],
                 "euler_orders": block.get("euler_orders", ()),
                 "units": units,
-                "up_axis": block.get("up_axis", "y"),
+                "up_axis": up_axis,
             }
         )
     except (ValueError, TypeError) as exc:
@@ -176,27 +200,20 @@ def from_dict(doc: dict, skeleton: Skeleton | None = None) -> Motion:
     if len(set(names)) != len(names):
         dupes = sorted({n for n in names if names.count(n) > 1})
         raise _error(f"duplicate joint names {dupes}", "joints")
-    units = doc.get("units", "m")
+    units = text_option(doc, "units", "m")
     try:
         unit_factor(units, "m")
     except ValueError as exc:
         raise _error(str(exc), "units") from None
-    fmt = doc.get("rotation_format", "quat_wxyz")
+    fmt = text_option(doc, "rotation_format", "quat_wxyz")
     if fmt not in ROTATION_FORMATS:
         raise _error(f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}", "rotation_format")
-    if fmt == "euler":
-        if doc.get("angle_units", "deg") not in ("deg", "rad"):
-            raise _error(f"must be 'deg' or 'rad', got {doc['angle_units']!r}", "angle_units")
-        order = doc.get("euler_order", "ZXY")
-        if not isinstance(order, str) or order.upper() not in VALID_ORDERS:
-            raise _error(f"must be an Euler order like 'ZXY', got {doc['euler_order']!r}", "euler_order")
+    euler = euler_options(doc, fmt)
     J = len(names)
     root = numeric_array(doc["root_positions"], (None, 3), "root_positions")
     T = root.shape[0]
     raw = numeric_array(doc["rotations"], (T, J, *ROTATION_FORMATS[fmt]), "rotations")
-    quats = rotations_to_quat(
-        raw, fmt, "rotations", doc.get("euler_order", "ZXY"), doc.get("angle_units", "deg") == "deg"
-    )
+    quats = rotations_to_quat(raw, fmt, "rotations", *euler)
     trans = None
     if doc.get("joint_translations") is not None:
         trans = numeric_array(doc["joint_translations"], (T, J, 3), "joint_translations")

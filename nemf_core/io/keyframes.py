@@ -21,7 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from nemf_core.errors import MotionFormatError
-from nemf_core.io.json_motion import ROTATION_FORMATS, numeric_array, rotations_to_quat
+from nemf_core.io.json_motion import (
+    ROTATION_FORMATS,
+    euler_options,
+    numeric_array,
+    rotations_to_quat,
+    text_option,
+)
 from nemf_core.skeleton import Skeleton, unit_factor
 
 
@@ -79,12 +85,12 @@ def from_dict(
         raise _err(f"unknown joints {unknown}; the model's skeleton has {list(skeleton.names)}", "joints")
     if len(set(names)) != len(names):
         raise _err("duplicate joint names", "joints")
-    units = doc.get("units", "m")
+    units = text_option(doc, "units", "m")
     try:
         k = unit_factor(units, skeleton.units)
     except ValueError as exc:
         raise _err(str(exc), "units") from None
-    fmt = doc.get("rotation_format", "quat_wxyz")
+    fmt = text_option(doc, "rotation_format", "quat_wxyz")
     if fmt not in ROTATION_FORMATS:
         raise _err(f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}", "rotation_format")
     shape = ROTATION_FORMATS[fmt]
@@ -101,7 +107,7 @@ def from_dict(
     rot_mask = np.zeros((K, J), dtype=bool)
     roots = np.zeros((K, 3))
     root_mask = np.zeros(K, dtype=bool)
-    euler = (doc.get("euler_order", "ZXY"), doc.get("angle_units", "deg") == "deg")
+    euler = euler_options(doc, fmt)
     for i, kf in enumerate(kfs):
         where = f"keyframes[{i}]"
         if not isinstance(kf, dict):
