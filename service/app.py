@@ -52,6 +52,14 @@ def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceSta
     return state
 
 
+def begin_drain(app: FastAPI) -> None:
+    """Stop handing jobs to workers at once (``nemf serve`` calls it on SIGTERM); the lifespan's shutdown
+    then waits for the running jobs, up to ``drain_timeout_s`` from now."""
+    state = getattr(app.state, "service", None)
+    if state is not None and state.pool is not None:
+        state.pool.begin_drain()
+
+
 def docs_router() -> APIRouter:
     """``/openapi.json``, ``/docs`` and ``/redoc``, as routes that can take the API key dependency."""
     router = APIRouter(include_in_schema=False)

@@ -1,8 +1,8 @@
 """``nemf serve``: run the HTTP service with uvicorn (the ``service`` package is imported only here).
 
-SIGTERM drains: uvicorn stops accepting connections and gives open requests up to
-``NEMF_DRAIN_TIMEOUT_S``, then the worker pool gives running jobs as long before it re-queues them; the
-process then exits with status 0.
+SIGTERM (or Ctrl-C) drains: uvicorn stops accepting connections, workers take no more jobs, and open
+requests and running jobs get ``NEMF_DRAIN_TIMEOUT_S``; then requests are cut, unfinished jobs go back
+to the queue, and after SIGTERM the process exits with status 0.
 """
 
 from __future__ import annotations
@@ -26,17 +26,30 @@ def serve(
     """Serve the motion tasks over HTTP; other settings come from NEMF_* environment variables."""
     import uvicorn
 
-    from service.app import create_app
+    from service.app import begin_drain, create_app
     from service.settings import Settings
 
     overrides = {"checkpoint": checkpoint, "host": host, "port": port, "workers": workers}
     settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
+    app = create_app(settings)
+
+    class DrainingServer(uvicorn.Server):
+        """uvicorn's server, which also starts the job pool's drain when a shutdown signal arrives."""
+
+        def handle_exit(self, sig, frame) -> None:
+            begin_drain(app)
+            super().handle_exit(sig, frame)
+
     # the app logs JSON lines (one per request, one per job change): uvicorn's own messages go to the same
     # root logger (log_config=None) and its plain access log is off
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=settings.log_level.lower(),
+                            log_config=None, access_log=False, timeout_graceful_shutdown=settings.drain_timeout_s)
     # uvicorn restores this handler after its graceful shutdown and raises the captured SIGTERM again
     signal.signal(signal.SIGTERM, _exit_cleanly)
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=settings.log_level.lower(),
-                log_config=None, access_log=False, timeout_graceful_shutdown=settings.drain_timeout_s)
+    try:
+        DrainingServer(config).run()
+    except KeyboardInterrupt:  # Ctrl-C, raised again by uvicorn once it has shut down
+        pass
 
 
 def _exit_cleanly(signum, frame) -> None:

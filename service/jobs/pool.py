@@ -7,8 +7,9 @@ and the failure is recorded once the store is back. Every ``PURGE_S`` seconds it
 jobs older than the retention time.
 
 Each worker has its own stop Event: a worker killed while holding an Event's internal lock cannot block
-the others. ``stop(drain_timeout_s)`` drains: no worker claims another job, running jobs get up to the
-drain timeout to finish, and those still running are then interrupted and put back in the queue.
+the others. Draining (``begin_drain``, on SIGTERM, then ``stop(drain_timeout_s)``): no worker claims
+another job, running jobs get up to the drain timeout from the start of the drain to finish, and those
+still running are then interrupted and put back in the queue.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class WorkerPool:
         self._ctx = multiprocessing.get_context("spawn")
         self._halt = threading.Event()
         self._dead: set[int] = set()  # pids of dead workers whose jobs are not yet marked failed
+        self._drain_started: float | None = None  # time.monotonic() of begin_drain
         self._slots: list[_Slot] = []
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
@@ -114,13 +116,23 @@ class WorkerPool:
             except Exception:  # keep supervising whatever happens
                 log.exception("pool supervisor error")
 
-    def stop(self, drain_timeout_s: float = STOP_GRACE_S) -> None:
-        """Drain and stop the workers: idle ones exit at once, busy ones when their job ends; after
-        ``drain_timeout_s`` the rest are terminated and their jobs put back in the queue."""
+    def begin_drain(self) -> None:
+        """Start draining: workers claim no more jobs and exit once idle; nothing is replaced any more.
+        Takes no lock, so a signal handler may call it."""
+        if self._drain_started is None:
+            self._drain_started = time.monotonic()
         self._halt.set()
+        for slot in list(self._slots):
+            slot.stop.set()
+
+    def stop(self, drain_timeout_s: float = STOP_GRACE_S) -> None:
+        """Drain and stop the workers: idle ones exit at once, busy ones when their job ends; once
+        ``drain_timeout_s`` has passed since the drain began, the rest are terminated and their jobs put
+        back in the queue."""
+        self.begin_drain()
         if self._thread is not None:
             self._thread.join()
-        deadline = time.monotonic() + drain_timeout_s
+        deadline = self._drain_started + drain_timeout_s
         with self._lock:
             for slot in self._slots:
                 slot.stop.set()

@@ -1,0 +1,72 @@
+"""SIGTERM drains the server: it stops accepting connections and handing out jobs at once, an open event
+stream is cut after the drain timeout, the job that can finish within the drain timeout finishes, the one
+that cannot goes back to the queue beside the queued jobs, and the process exits with status 0 soon after
+the drain timeout. A restart on the same database runs them."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import httpx
+
+from tests.service.chaos.conftest import job, reconstruct_body, submit, wait_final, wait_iterating, wait_until
+from service.jobs.store import JobStore
+
+DRAIN_S = 3.0
+SHORT, LONG = 15, 600  # iterations: within the drain timeout, well beyond it
+
+
+def _stream(client: httpx.Client, job_id: str, lines: list[str]) -> None:
+    try:
+        with client.stream("GET", f"/v1/jobs/{job_id}/events") as r:
+            lines.extend(r.iter_lines())
+    except httpx.HTTPError as exc:  # cut by the shutdown
+        lines.append(f"closed: {type(exc).__name__}")
+
+
+def test_sigterm_finishes_or_requeues_in_flight_jobs_and_exits_cleanly(servers):
+    server = servers.start(env={"NEMF_DRAIN_TIMEOUT_S": str(DRAIN_S)})
+    client = server.client
+    long_job = submit(client, "/v1/reconstruct", reconstruct_body(LONG))
+    wait_iterating(client, long_job)
+    short_job = submit(client, "/v1/reconstruct", reconstruct_body(SHORT, seed=1))
+    wait_iterating(client, short_job)
+    queued = [submit(client, "/v1/sample", {"seed": s}) for s in (1, 2)]
+    lines: list[str] = []
+    streamer = threading.Thread(target=_stream, args=(httpx.Client(base_url=str(client.base_url)), long_job, lines))
+    streamer.start()
+    wait_until(lambda: lines, 10, "the event stream to start")
+    workers = server.worker_pids()
+
+    sent = time.monotonic()
+    server.proc.send_signal(signal.SIGTERM)
+    wait_until(lambda: _refused(client), 5, "the server to stop accepting connections")
+    assert server.proc.wait(timeout=DRAIN_S + 15) == 0
+    took = time.monotonic() - sent
+    streamer.join(timeout=5)
+
+    assert not streamer.is_alive() and took < DRAIN_S + 8
+    store = JobStore(server.database)
+    assert store.get(short_job).status == "succeeded"
+    requeued = store.get(long_job)
+    assert (requeued.status, requeued.worker_pid, requeued.iteration) == ("queued", None, None)
+    assert [store.get(j).status for j in queued] == ["queued", "queued"]
+    assert not any(p in server.worker_pids() for p in workers)
+
+    client = servers.start(database=server.database).client
+    for job_id in queued:
+        assert wait_final(client, job_id)["status"] == "succeeded"
+    assert wait_iterating(client, long_job)["progress"]["total"] == LONG  # runs again, from the start
+    client.delete(f"/v1/jobs/{long_job}")
+    assert wait_final(client, long_job)["status"] == "cancelled"
+    assert job(client, short_job)["status"] == "succeeded"
+
+
+def _refused(client: httpx.Client) -> bool:
+    try:
+        httpx.get(client.base_url.copy_with(path="/health/live"), timeout=1)
+    except httpx.ConnectError:
+        return True
+    return False
