@@ -4,13 +4,64 @@ the routes validate with the core's readers; responses describe jobs."""
 from __future__ import annotations
 
 from datetime import datetime, timezone
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 
+from nemf_core.io.json_motion import ROTATION_FORMATS
+from nemf_core.skeleton import UNIT_SCALE
 from service.jobs.store import Job
 
 Fps = Field(None, gt=0, le=240, description="output frame rate (30, 60, 120, 240 or any positive rate up to 240)")
+
+_NUMBER3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+_OPTIONS = {  # the options shared by motion and keyframe documents
+    "fps": {"type": "number", "exclusiveMinimum": 0},
+    "joints": {"type": "array", "items": {"type": "string"}, "minItems": 1, "uniqueItems": True},
+    "units": {"enum": sorted(UNIT_SCALE), "default": "m"},
+    "rotation_format": {"enum": list(ROTATION_FORMATS), "default": "quat_wxyz"},
+    "euler_order": {"type": "string", "default": "ZXY", "description": "with rotation_format euler"},
+    "angle_units": {"enum": ["deg", "rad"], "default": "deg", "description": "with rotation_format euler"},
+}
+MOTION_DOCUMENT = {
+    "type": "object",
+    "description": "a JSON motion document (README: JSON motion format): root_positions (T, 3) in units, "
+    "rotations (T, J, *format shape) local, in the order of joints",
+    "required": ["fps", "joints", "root_positions", "rotations"],
+    "properties": {
+        **_OPTIONS,
+        "root_positions": {"type": "array", "items": _NUMBER3},
+        "rotations": {"type": "array", "items": {"type": "array"}},
+        "skeleton": {"type": "object", "description": "parents, offsets, end_sites, euler_orders, up_axis"},
+        "joint_translations": {"type": ["array", "null"]},
+    },
+}
+KEYFRAME_DOCUMENT = {
+    "type": "object",
+    "description": "a keyframe document (README: Keyframe JSON): keyframes at strictly increasing frames in "
+    "[0, length), each with root_position, rotations (all joints, or an object of some), or both",
+    "required": ["fps", "length", "keyframes"],
+    "properties": {
+        **_OPTIONS,
+        "length": {"type": "integer", "minimum": 1},
+        "keyframes": {
+            "type": "array",
+            "minItems": 1,
+            "items": {
+                "type": "object",
+                "required": ["frame"],
+                "properties": {
+                    "frame": {"type": "integer", "minimum": 0},
+                    "root_position": _NUMBER3,
+                    "rotations": {"type": ["array", "object"]},
+                },
+            },
+        },
+    },
+}
+# validated in full by the core's readers (errors name the field); the schema documents the shape
+MotionDocument = Annotated[dict[str, Any], WithJsonSchema(MOTION_DOCUMENT)]
+KeyframeDocument = Annotated[dict[str, Any], WithJsonSchema(KEYFRAME_DOCUMENT)]
 MotionDoc = Field(..., description="a JSON motion document (README: JSON motion format) on the model's skeleton")
 
 
@@ -19,7 +70,7 @@ class RequestModel(BaseModel):
 
 
 class ReconstructRequest(RequestModel):
-    motion: dict[str, Any] = MotionDoc
+    motion: MotionDocument = MotionDoc
     iterations: int = Field(600, ge=0, description="test-time optimization steps (0: the encoder alone)")
     fps: float | None = Fps
 
@@ -33,7 +84,7 @@ class ReconstructQuery(RequestModel):
 
 
 class InbetweenRequest(RequestModel):
-    keyframes: dict[str, Any] = Field(..., description="a keyframe document (README: Keyframe JSON)")
+    keyframes: KeyframeDocument = Field(..., description="a keyframe document (README: Keyframe JSON)")
     iterations: int = Field(600, ge=0)
 
 
@@ -47,22 +98,22 @@ MotionOrBvh = Field(..., description="a JSON motion document on the model's skel
 
 
 class InterpolateRequest(RequestModel):
-    a: dict[str, Any] | str = MotionOrBvh
-    b: dict[str, Any] | str = MotionOrBvh
+    a: MotionDocument | str = MotionOrBvh
+    b: MotionDocument | str = MotionOrBvh
     steps: int = Field(5, ge=2, le=16, description="motions from A (first) to B (last)")
     iterations: int = Field(0, ge=0)
     fps: float | None = Fps
 
 
 class ComposeRequest(RequestModel):
-    local: dict[str, Any] | str = Field(..., description="JSON motion (or BVH text) whose body (local) motion is kept")
-    global_: dict[str, Any] | str = Field(..., alias="global", description="JSON motion (or BVH text) whose root orientation is used")
+    local: MotionDocument | str = Field(..., description="JSON motion (or BVH text) whose body (local) motion is kept")
+    global_: MotionDocument | str = Field(..., alias="global", description="JSON motion (or BVH text) whose root orientation is used")
     iterations: int = Field(0, ge=0)
     fps: float | None = Fps
 
 
 class FitRequest(RequestModel):
-    motion: dict[str, Any] = Field(..., description="a JSON motion on any skeleton (with its skeleton block)")
+    motion: MotionDocument = Field(..., description="a JSON motion on any skeleton (with its skeleton block)")
     iterations: int | None = Field(None, ge=1, description="default: 500 per 32 frames, capped by the server limit")
     fps: float | None = Fps
 

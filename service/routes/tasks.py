@@ -32,11 +32,19 @@ IdempotencyKey = Annotated[str | None, Header(max_length=200, description="same 
 ACCEPTED = {202: {"description": "job queued; its URL is in Location"}, **error_responses(401, 409, 413, 422, 429, 503)}
 
 
-def _openapi_body(*models: type[BaseModel], bvh: bool = False) -> dict:
-    content = {"application/json": {"schema": models[0].model_json_schema()}}
-    if bvh:
-        content["text/plain"] = {"schema": {"type": "string", "description": "a BVH file (options in the query)"}}
-    return {"requestBody": {"required": True, "content": content}}
+def _openapi_body(model: type[BaseModel], bvh_query: type[BaseModel] | None = None) -> dict:
+    """The request body's OpenAPI entry: JSON by ``model``; with ``bvh_query``, also a BVH file
+    (``text/plain`` or ``application/octet-stream``) whose options are that model's query parameters."""
+    content = {"application/json": {"schema": model.model_json_schema()}}
+    if bvh_query is None:
+        return {"requestBody": {"required": True, "content": content}}
+    bvh = {"schema": {"type": "string", "description": "a BVH file (options in the query)"}}
+    content.update({media_type: bvh for media_type in BVH_TYPES})
+    options = bvh_query.model_json_schema()["properties"]
+    parameters = [{"name": name, "in": "query", "required": False, "schema": schema,
+                   "description": "with a BVH body (a JSON body carries its options itself)"}
+                  for name, schema in options.items()]  # fmt: skip
+    return {"requestBody": {"required": True, "content": content}, "parameters": parameters}
 
 
 def _is_bvh(request: Request) -> bool:
@@ -92,7 +100,7 @@ async def _motion_task(request: Request, state: ServiceState, kind: str, body_mo
 
 
 @router.post("/reconstruct", status_code=202, responses=ACCEPTED, response_model=JobOut,
-             openapi_extra=_openapi_body(schemas.ReconstructRequest, bvh=True))
+             openapi_extra=_openapi_body(schemas.ReconstructRequest, schemas.ReconstructQuery))
 async def reconstruct(request: Request, state: LoadedDep, idempotency_key: IdempotencyKey = None):
     """Re-express a motion through the prior (denoise, resample to ``fps``). JSON body, or a BVH file
     as ``text/plain`` with ``?iterations=&fps=&units=cm``."""
@@ -101,7 +109,7 @@ async def reconstruct(request: Request, state: LoadedDep, idempotency_key: Idemp
 
 
 @router.post("/fit", status_code=202, responses=ACCEPTED, response_model=JobOut,
-             openapi_extra=_openapi_body(schemas.FitRequest, bvh=True))
+             openapi_extra=_openapi_body(schemas.FitRequest, schemas.FitQuery))
 async def fit(request: Request, state: LoadedDep, idempotency_key: IdempotencyKey = None):
     """Fit a single-motion NeMF to a motion of any skeleton and render it at ``fps``."""
     return await _motion_task(request, state, "fit", schemas.FitRequest, schemas.FitQuery, idempotency_key)
