@@ -28,8 +28,9 @@ class Settings(BaseSettings):
     max_iterations: int = Field(2000, ge=0)
     max_body_bytes: int = Field(5_000_000, ge=1)
     job_timeout_s: float = Field(600.0, gt=0)
-    # on SIGTERM: how long open requests, then running jobs, may take before they are cut (jobs re-queued)
-    drain_timeout_s: float = Field(30.0, ge=0)
+    # on SIGTERM: how long open requests and running jobs may take before they are cut (jobs re-queued);
+    # under the 10 s that `docker stop` waits before SIGKILL
+    drain_timeout_s: float = Field(8.0, ge=0)
     result_retention_s: float = Field(86400.0, gt=0)
     database: Path = Field(default_factory=lambda: Path.cwd() / "nemf-jobs.sqlite3")
     api_key: str | None = None

@@ -4,6 +4,7 @@ succeeded, failed, cancelled) and observes the running time of finished jobs in 
 
 The store's timestamps are written by several processes, and a row may commit a little after its
 timestamp, so each poll looks back ``LOOKBACK_S`` seconds and remembers which changes it has reported.
+While the store is unavailable it logs one warning, and reports the changes once the store is back.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import logging
 import threading
 import time
 
-from service.jobs.store import FINISHED, JobStore, JobTimes
+from service.jobs.store import FINISHED, JobStore, JobTimes, StoreUnavailableError
 from service.metrics import Metrics
 
 POLL_S = 0.5
@@ -37,12 +38,21 @@ class JobMonitor:
         self._halt.set()
         if self._thread is not None:
             self._thread.join()
-        self.poll()  # report what finished during shutdown
+        try:
+            self.poll()  # report what finished during shutdown
+        except StoreUnavailableError as exc:
+            log.warning("job monitor: the last changes are not reported, the job store is unavailable: %s", exc)
 
     def _run(self) -> None:
+        store_down = False
         while not self._halt.wait(self.poll_s):
             try:
                 self.poll()
+                store_down = False
+            except StoreUnavailableError as exc:
+                if not store_down:
+                    log.warning("job monitor: the job store is unavailable: %s", exc)
+                store_down = True
             except Exception:  # keep watching whatever happens
                 log.exception("job monitor error")
 
