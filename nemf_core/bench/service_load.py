@@ -378,13 +378,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def server_env(workers: int, queue_limit: int, database: Path, port: int, checkpoint: Path | None) -> dict:
-    """This process's environment without its ``NEMF_*`` settings, plus the benchmark's."""
+def server_env(workers: int, queue_limit: int, database: Path, port: int, checkpoint: Path | None = None,
+               threads_per_worker: int | None = None) -> dict:
+    """This process's environment without its ``NEMF_*`` settings, plus the benchmark's (None: the
+    server's default: the bundled model, cores / workers threads per worker)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("NEMF_")}
     env |= {"NEMF_WORKERS": str(workers), "NEMF_QUEUE_LIMIT": str(queue_limit), "NEMF_DATABASE": str(database),
             "NEMF_HOST": "127.0.0.1", "NEMF_PORT": str(port)}
     if checkpoint is not None:
         env["NEMF_CHECKPOINT"] = str(checkpoint)
+    if threads_per_worker is not None:
+        env["NEMF_THREADS_PER_WORKER"] = str(threads_per_worker)
     return env
 
 
@@ -413,13 +417,13 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 @contextmanager
-def served(workers: int, queue_limit: int, checkpoint: Path | None = None,
+def served(workers: int, queue_limit: int, checkpoint: Path | None = None, threads_per_worker: int | None = None,
            ready_timeout_s: float = READY_TIMEOUT_S) -> Iterator[str]:
     """Run ``nemf serve`` in a subprocess with ``workers`` workers, a queue limit and a job store in a
     temporary folder; yields its base URL once ``/health/ready`` answers 200, stops it on exit."""
     with tempfile.TemporaryDirectory(prefix="nemf-bench-service-") as tmp:
         port, log_path = free_port(), Path(tmp) / "server.log"
-        env = server_env(workers, queue_limit, Path(tmp) / "jobs.sqlite3", port, checkpoint)
+        env = server_env(workers, queue_limit, Path(tmp) / "jobs.sqlite3", port, checkpoint, threads_per_worker)
         with open(log_path, "w") as log:
             proc = subprocess.Popen([sys.executable, "-m", "nemf_core", "serve"], env=env, stdout=log,
                                     stderr=subprocess.STDOUT)
@@ -436,18 +440,18 @@ def served(workers: int, queue_limit: int, checkpoint: Path | None = None,
 
 def benchmark_service(workers: list[int], concurrencies: list[int], load: LoadConfig, queue_limit: int,
                       checkpoint: Path | None = None, keyframes: int = 4, frames: int | None = None,
-                      progress: Callable[[str], None] | None = None) -> list[dict]:
+                      threads_per_worker: int | None = None, progress: Callable[[str], None] | None = None) -> list[dict]:
     """For each worker count a fresh server, then one step per concurrency (``load`` with its
     ``concurrency`` replaced). Returns the summary rows of every step (``StepResult.rows``), labelled
     with ``workers``, ``queue_limit`` and the in-betweening job's ``iterations``, ``keyframes`` and ``frames``."""
     rows = []
     for w in workers:
-        with served(w, queue_limit, checkpoint) as base_url:
+        with served(w, queue_limit, checkpoint, threads_per_worker) as base_url:
             bodies = prepare_bodies(base_url, w, keyframes, frames, load.iterations)
             for c in concurrencies:
                 if progress is not None:
                     progress(f"{w} worker(s), {c} client(s)...")
                 step = run_step(base_url, bodies, replace(load, concurrency=c))
-                rows += step.rows(workers=w, queue_limit=queue_limit, iterations=load.iterations,
+                rows += step.rows(workers=w, queue_limit=queue_limit, threads_per_worker=threads_per_worker, iterations=load.iterations,
                                   keyframes=len(bodies.keyframes["keyframes"]), frames=bodies.keyframes["length"])
     return rows

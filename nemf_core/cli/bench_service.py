@@ -95,7 +95,8 @@ def _print_tables(rows: list[dict], workers: list[int], duration: float | None, 
     for w in workers:
         mine = [r for r in rows if r["workers"] == w]
         first = mine[0]
-        typer.echo(f"\n{w} worker(s), queue limit {first['queue_limit']}, {bound} per step, mix {mix}; in-betweening "
+        threads = first["threads_per_worker"] or "cores / workers"
+        typer.echo(f"\n{w} worker(s) of {threads} thread(s), queue limit {first['queue_limit']}, {bound} per step, mix {mix}; in-betweening "
                    f"{first['iterations']} iterations, {first['keyframes']} keyframes over {first['frames']} frames")
         for line in step_table(mine):
             typer.echo(line)
@@ -119,6 +120,7 @@ def service(
     keyframes: Annotated[int, typer.Option(min=1, help="keyframes per in-betweening job (poses of a sampled motion)")] = 4,
     frames: Annotated[int | None, typer.Option(min=1, help="in-betweening length in frames (default: the model's clip length)")] = None,
     checkpoint: Annotated[Path | None, typer.Option(help="checkpoint to serve (default: the bundled model)")] = None,
+    threads_per_worker: Annotated[int | None, typer.Option(min=1, help="the server's NEMF_THREADS_PER_WORKER (default: cores / workers)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the rows as JSON instead of tables")] = False,
     csv_path: Annotated[Path | None, typer.Option("--csv", help="also write the rows to this CSV file")] = None,
 ) -> None:
@@ -133,7 +135,7 @@ def service(
         load = LoadConfig(duration_s=duration, requests=requests, mix=parse_mix(mix), iterations=iterations)
     try:
         rows = benchmark_service(worker_counts, clients, load, queue_limit, checkpoint, keyframes, frames,
-                                 progress=lambda msg: typer.echo(msg, err=True))
+                                 threads_per_worker, progress=lambda msg: typer.echo(msg, err=True))
     except RuntimeError as exc:  # the server did not start, or a warm-up job failed
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1) from None
