@@ -1,14 +1,18 @@
 """Reading request bodies ourselves: a size limit (413) and strict JSON (422 for invalid JSON, NaN,
-Infinity and numbers that overflow to infinity such as ``1e999``)."""
+Infinity and numbers that overflow to infinity such as ``1e999``, with their line and column, and for
+nesting deeper than ``MAX_JSON_DEPTH``)."""
 
 from __future__ import annotations
 
 import json
 import math
+import re
 
 from fastapi import Request
 
 from service.problems import Problem, field_error
+
+MAX_JSON_DEPTH = 16  # a request nests at most 6 deep: body, motion, rotations, frame, joint, matrix row
 
 
 def _too_large(limit: int) -> Problem:
@@ -30,18 +34,48 @@ async def read_body(request: Request, limit: int) -> bytes:
 
 
 class _NonFinite(ValueError):
-    pass
+    def __init__(self, message: str, token: str):
+        super().__init__(message)
+        self.token = token
 
 
 def _reject_constant(name: str):
-    raise _NonFinite(f"{name} is not a valid number; numbers must be finite")
+    raise _NonFinite(f"{name} is not a valid number; numbers must be finite", name)
 
 
 def _finite_float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value):
-        raise _NonFinite(f"{text} is out of range; numbers must be finite")
+        raise _NonFinite(f"{text} is out of range; numbers must be finite", text)
     return value
+
+
+def _token_position(text: str, token: str) -> tuple[int, int] | None:
+    """(line, column), 1-based, of the first bare ``token`` (a value after ``[``, ``:`` or ``,``)."""
+    match = re.search(r"[\[:,]\s*(" + re.escape(token) + r")(?![\w.])", text)
+    if match is None:
+        return None
+    at = match.start(1)
+    return text.count("\n", 0, at) + 1, at - text.rfind("\n", 0, at)
+
+
+def _nesting_exceeds(value, limit: int) -> bool:
+    """Whether arrays and objects in ``value`` nest more than ``limit`` levels (walked level by level)."""
+    level, depth = [value], 0
+    while level:
+        depth += 1
+        if depth > limit:
+            return True
+        children = []
+        for v in level:
+            children.extend(c for c in (v.values() if isinstance(v, dict) else v) if isinstance(c, (dict, list)))
+        level = children
+    return False
+
+
+def _too_deep() -> Problem:
+    msg = f"the JSON is nested more than {MAX_JSON_DEPTH} levels deep"
+    return Problem(422, "Invalid JSON", msg, [field_error("body", msg)], "invalid-json")
 
 
 def decode_text(raw: bytes) -> str:
@@ -53,13 +87,21 @@ def decode_text(raw: bytes) -> str:
 
 
 def parse_json(raw: bytes):
-    """The parsed JSON body; errors are 422 problems naming the line and column."""
+    """The parsed JSON body; errors are 422 problems naming the line and column where known."""
     text = decode_text(raw)
     try:
-        return json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
+        value = json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
     except json.JSONDecodeError as exc:
         msg = f"invalid JSON: {exc.msg}"
         raise Problem(422, "Invalid JSON", f"{msg} at line {exc.lineno}, column {exc.colno}",
                       [field_error("body", msg, exc.lineno, exc.colno)], "invalid-json") from None
     except _NonFinite as exc:
-        raise Problem(422, "Invalid JSON", str(exc), [field_error("body", str(exc))], "invalid-json") from None
+        where = _token_position(text, exc.token)
+        detail = str(exc) + ("" if where is None else f" (line {where[0]}, column {where[1]})")
+        error = field_error("body", str(exc), *(where or ()))
+        raise Problem(422, "Invalid JSON", detail, [error], "invalid-json") from None
+    except RecursionError:
+        raise _too_deep() from None
+    if isinstance(value, (dict, list)) and _nesting_exceeds(value, MAX_JSON_DEPTH):
+        raise _too_deep()
+    return value

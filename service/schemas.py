@@ -6,7 +6,7 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchema
 
 from nemf_core.io.json_motion import ROTATION_FORMATS
 from nemf_core.skeleton import UNIT_SCALE
@@ -97,17 +97,29 @@ class SampleRequest(RequestModel):
 MotionOrBvh = Field(..., description="a JSON motion document on the model's skeleton, or the text of a BVH file (centimetres)")
 
 
+def _motion_or_bvh(value: Any) -> dict | str:
+    if not isinstance(value, (dict, str)):
+        raise ValueError("must be a JSON motion document (an object) or the text of a BVH file (a string)")
+    return value
+
+
+# one error naming the field, where a union would give one per member (``a.dict[str,any]``, ``a.str``)
+MotionOrBvhDocument = Annotated[
+    Any, PlainValidator(_motion_or_bvh), WithJsonSchema({"anyOf": [MOTION_DOCUMENT, {"type": "string"}]})
+]
+
+
 class InterpolateRequest(RequestModel):
-    a: MotionDocument | str = MotionOrBvh
-    b: MotionDocument | str = MotionOrBvh
+    a: MotionOrBvhDocument = MotionOrBvh
+    b: MotionOrBvhDocument = MotionOrBvh
     steps: int = Field(5, ge=2, le=16, description="motions from A (first) to B (last)")
     iterations: int = Field(0, ge=0)
     fps: float | None = Fps
 
 
 class ComposeRequest(RequestModel):
-    local: MotionDocument | str = Field(..., description="JSON motion (or BVH text) whose body (local) motion is kept")
-    global_: MotionDocument | str = Field(..., alias="global", description="JSON motion (or BVH text) whose root orientation is used")
+    local: MotionOrBvhDocument = Field(..., description="JSON motion (or BVH text) whose body (local) motion is kept")
+    global_: MotionOrBvhDocument = Field(..., alias="global", description="JSON motion (or BVH text) whose root orientation is used")
     iterations: int = Field(0, ge=0)
     fps: float | None = Fps
 
