@@ -89,8 +89,9 @@ class WorkerPool:
             for i, slot in enumerate(self._slots):
                 if self._halt.is_set() or slot.process.is_alive():
                     continue
-                log.warning("worker %s died (exit code %s); starting another", slot.process.pid, slot.process.exitcode)
-                self._dead.add(slot.process.pid)
+                pid, code = slot.process.pid, slot.process.exitcode
+                log.warning("worker %s died (exit code %s); starting another", pid, code)
+                self._dead.add(pid)
                 self._slots[i] = self._spawn()
                 self.replaced += 1
                 if self._restarts is not None:
@@ -123,7 +124,7 @@ class WorkerPool:
             self._drain_started = time.monotonic()
         self._halt.set()
         for slot in list(self._slots):
-            slot.stop.set()
+            _tell_stop(slot)
 
     def stop(self, drain_timeout_s: float = STOP_GRACE_S) -> None:
         """Drain and stop the workers: idle ones exit at once, busy ones when their job ends; once
@@ -135,19 +136,31 @@ class WorkerPool:
         deadline = self._drain_started + drain_timeout_s
         with self._lock:
             for slot in self._slots:
-                slot.stop.set()
+                _tell_stop(slot)
             for slot in self._slots:
                 slot.process.join(max(0.0, deadline - time.monotonic()))
             for slot in self._slots:
                 if slot.process.is_alive():
                     slot.process.terminate()
                     slot.process.join()
-                    self._requeue(slot.process.pid)
+                    self._settle(slot.process.pid, requeue=True)
+                elif slot.process.exitcode != 0:  # died during the drain
+                    self._settle(slot.process.pid, requeue=False)
             self._slots = []
 
-    def _requeue(self, pid: int) -> None:
+    def _settle(self, pid: int, requeue: bool) -> None:
+        """Re-queue the job of a worker the drain stopped, or fail that of one that died."""
         try:
-            n = self.store.requeue_running(pid)
-            log.warning("worker %s stopped before its job ended: %d job(s) queued again", pid, n)
+            if requeue:
+                n = self.store.requeue_running(pid)
+                log.warning("worker %s stopped before its job ended: %d job(s) queued again", pid, n)
+            else:
+                self.store.fail_running("worker died", worker_pid=pid)
         except StoreUnavailableError as exc:  # left running: the next start fails it
             log.error("worker %s stopped mid-job and the store is unavailable: %s", pid, exc)
+
+
+def _tell_stop(slot: _Slot) -> None:
+    """Set a live worker's stop Event (a dead worker may have died holding the Event's lock)."""
+    if slot.process.is_alive():
+        slot.stop.set()

@@ -92,7 +92,8 @@ def error_document(exc: BaseException) -> dict:
     return {"title": "Job failed", "detail": f"{type(exc).__name__}: {exc}"}
 
 
-def execute(model, store: JobStore, job: Job, timeout_s: float, server_alive: Callable[[], bool] = parent_alive) -> None:
+def execute(model, store: JobStore, job: Job, timeout_s: float,
+            server_alive: Callable[[], bool] = parent_alive) -> None:
     """Run one claimed job and record its outcome (succeeded, failed or cancelled), waiting for the
     store if it is unavailable; nothing is recorded once the server is gone."""
     from service.jobs.runner import run_job
@@ -114,7 +115,8 @@ def execute(model, store: JobStore, job: Job, timeout_s: float, server_alive: Ca
 def _outcome(store: JobStore, job_id: str, stop: StopCheck, result: dict, timeout_s: float) -> Callable[[], None]:
     """The store write that records how a job that ran to its end (or its stop) came out."""
     if stop.timed_out:
-        return partial(store.fail, job_id, {"title": "Job timed out", "detail": f"the job ran longer than {timeout_s:g} s"})
+        timed_out = {"title": "Job timed out", "detail": f"the job ran longer than {timeout_s:g} s"}
+        return partial(store.fail, job_id, timed_out)
     if stop.cancelled:
         return partial(store.mark_cancelled, job_id)
     return partial(_succeed, store, job_id, result)

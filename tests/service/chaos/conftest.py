@@ -84,7 +84,9 @@ def rss_mib(pid: int) -> float:
 
 def alive(pid: int) -> bool:
     try:
-        state = next(line for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("State:"))
+        state = next(
+            line for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith("State:")
+        )
     except FileNotFoundError:
         return False
     return "zombie" not in state
@@ -96,12 +98,26 @@ class Server:
     def __init__(self, workdir: Path, checkpoint: Path, database: Path, env: dict[str, str]):
         self.workdir, self.database, self.port = workdir, database, free_port()
         self.log_path = workdir / f"server-{self.port}.log"
-        full_env = {**os.environ, "NEMF_CHECKPOINT": str(checkpoint), "NEMF_DATABASE": str(database),
-                    "NEMF_WORKERS": str(WORKERS), "NEMF_THREADS_PER_WORKER": "1", "NEMF_PORT": str(self.port),
-                    "NEMF_HOST": "127.0.0.1", "HOME": str(workdir), **env}
+        full_env = {
+            **os.environ,
+            "NEMF_CHECKPOINT": str(checkpoint),
+            "NEMF_DATABASE": str(database),
+            "NEMF_WORKERS": str(WORKERS),
+            "NEMF_THREADS_PER_WORKER": "1",
+            "NEMF_PORT": str(self.port),
+            "NEMF_HOST": "127.0.0.1",
+            "HOME": str(workdir),
+            **env,
+        }
         confine = CONFINE_ROOT if os.geteuid() == 0 else []
-        self.proc = subprocess.Popen([*confine, sys.executable, "-m", "nemf_core", "serve"], env=full_env, cwd=workdir,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [*confine, sys.executable, "-m", "nemf_core", "serve"],
+            env=full_env,
+            cwd=workdir,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         self._copier = threading.Thread(target=self._copy_log, daemon=True)
         self._copier.start()
         self.client = httpx.Client(base_url=f"http://127.0.0.1:{self.port}", timeout=30)
@@ -121,7 +137,9 @@ class Server:
 
     def wait_ready(self, timeout: float = READY_TIMEOUT_S) -> None:
         def ready():
-            assert self.proc.poll() is None, f"the server exited ({self.proc.returncode}):\n{self.log()[-3000:]}"
+            assert self.proc.poll() is None, (
+                f"the server exited ({self.proc.returncode}):\n{self.log()[-3000:]}"
+            )
             return self.client.get("/health/ready").status_code == 200
 
         wait_until(ready, timeout, "the server to be ready", interval=0.2)
@@ -152,7 +170,9 @@ class Servers:
     def __init__(self, checkpoint: Path, root: Path):
         self.checkpoint, self.root, self.started = checkpoint, root, []
 
-    def start(self, database: Path | None = None, env: dict[str, str] | None = None, wait: bool = True) -> Server:
+    def start(
+        self, database: Path | None = None, env: dict[str, str] | None = None, wait: bool = True
+    ) -> Server:
         """A server on ``database`` (default: a new one in a new folder), with extra ``env``."""
         workdir = Path(tempfile.mkdtemp(prefix="server-", dir=self.root))
         server = Server(workdir, self.checkpoint, database or workdir / "jobs.sqlite3", env or {})
@@ -166,28 +186,48 @@ class Servers:
             server.close()
 
 
-def _servers(tiny_checkpoint, tmp_path_factory):
-    pool = Servers(Path(tiny_checkpoint), tmp_path_factory.mktemp("chaos"))
-    yield pool
-    pool.close()
+DRAIN_S = 3.0  # the shared server's drain timeout (NEMF_DRAIN_TIMEOUT_S)
 
 
-servers = pytest.fixture(scope="module")(_servers)
-session_servers = pytest.fixture(scope="session")(_servers)
+class Shared:
+    """The one server the chaos tests share, since each start costs seconds of CPU. A test that kills
+    or stops it starts its successor on the same database with ``restart``; the ``healthy`` fixture
+    restarts it too if a failed test left it dead."""
+
+    def __init__(self, servers: Servers):
+        self.servers, self.env = servers, {"NEMF_DRAIN_TIMEOUT_S": str(DRAIN_S)}
+        self.server = servers.start(env=self.env)
+
+    def restart(self) -> Server:
+        self.server = self.servers.start(database=self.server.database, env=self.env)
+        return self.server
 
 
 @pytest.fixture(scope="session")
-def shared_server(session_servers) -> Server:
-    """One server for the tests that leave it healthy (worker kills, cancel storms, storage faults)."""
-    return session_servers.start()
+def shared(tiny_checkpoint, tmp_path_factory) -> Shared:
+    servers = Servers(Path(tiny_checkpoint), tmp_path_factory.mktemp("chaos"))
+    try:
+        yield Shared(servers)
+    finally:
+        servers.close()
 
 
 @pytest.fixture
-def healthy(shared_server) -> Server:
-    """The shared server, ready and with its configured worker count."""
-    shared_server.wait_ready()
-    wait_until(lambda: len(shared_server.worker_pids()) == WORKERS, 30, f"{WORKERS} workers")
-    return shared_server
+def healthy(shared) -> Server:
+    """The shared server, ready, with its configured worker count and no job queued or running."""
+    if shared.server.proc.poll() is not None:
+        shared.restart()
+    server = shared.server
+    server.wait_ready()
+    wait_until(lambda: len(server.worker_pids()) == WORKERS, 30, f"{WORKERS} workers")
+    wait_until(lambda: not unfinished(server.client), 60, "the jobs of earlier tests to end")
+    return server
+
+
+def unfinished(client: httpx.Client) -> list[dict]:
+    """The jobs in the store that are queued or running."""
+    jobs = client.get("/v1/jobs", params={"limit": 500}).json()["jobs"]
+    return [j for j in jobs if j["status"] not in FINISHED]
 
 
 def submit(client: httpx.Client, path: str, body: dict) -> str:
@@ -204,11 +244,14 @@ def job(client: httpx.Client, job_id: str) -> dict:
 
 
 def wait_final(client: httpx.Client, job_id: str, timeout: float = 60.0) -> dict:
-    return wait_until(lambda: (b := job(client, job_id))["status"] in FINISHED and b, timeout, f"job {job_id} to end")
+    return wait_until(
+        lambda: (b := job(client, job_id))["status"] in FINISHED and b, timeout, f"job {job_id} to end"
+    )
 
 
 def wait_iterating(client: httpx.Client, job_id: str, timeout: float = 60.0) -> dict:
     """Wait until a job runs and has reported optimization progress."""
+
     def iterating():
         b = job(client, job_id)
         assert b["status"] in ("queued", "running"), b

@@ -13,7 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from tests.service.chaos.conftest import (
-    WORKERS, reconstruct_body, result, rss_mib, submit, wait_final,
+    WORKERS,
+    reconstruct_body,
+    result,
+    rss_mib,
+    submit,
+    wait_final,
 )
 
 JOBS = 24
@@ -33,41 +38,67 @@ def _plan(rng: random.Random) -> list[tuple[int, float | None, int]]:
     plan = []
     for _ in range(JOBS):
         doomed = rng.random() < 0.6
-        at = rng.choice([0.0, rng.uniform(0, STORM_S)]) if doomed else (rng.uniform(0, STORM_S) if rng.random() < 0.3 else None)
+        at = (
+            rng.choice([0.0, rng.uniform(0, STORM_S)])
+            if doomed
+            else (rng.uniform(0, STORM_S) if rng.random() < 0.3 else None)
+        )
         plan.append((LONG if doomed else SHORT, at, rng.choice([1, 1, 2])))
     return plan
 
 
 def test_a_cancellation_storm_ends_every_job_and_leaks_nothing(healthy):
     server, client = healthy, healthy.client
-    reference = result(client, wait_final(client, submit(client, "/v1/reconstruct", reconstruct_body(SHORT)))["id"])
+    reference = result(
+        client, wait_final(client, submit(client, "/v1/reconstruct", reconstruct_body(SHORT)))["id"]
+    )
     workers = server.worker_pids()
     processes = [server.pid, *workers]
     rss_before = {p: rss_mib(p) for p in processes}
     files_before = {p: _open_files(p) for p in processes}
 
     plan = _plan(random.Random(6))
-    ids = [submit(client, "/v1/reconstruct", reconstruct_body(iterations, seed=i)) for i, (iterations, _, _) in enumerate(plan)]
+    ids = [
+        submit(client, "/v1/reconstruct", reconstruct_body(iterations, seed=i))
+        for i, (iterations, _, _) in enumerate(plan)
+    ]
     start, cancels = time.monotonic(), 0
-    for job_id, (_, at, times) in sorted(zip(ids, plan), key=lambda x: x[1][1] if x[1][1] is not None else 1e9):
+    for job_id, (_, at, times) in sorted(
+        zip(ids, plan), key=lambda x: x[1][1] if x[1][1] is not None else 1e9
+    ):
         if at is None:
             continue
         time.sleep(max(0.0, start + at - time.monotonic()))
         for _ in range(times):
             r = client.delete(f"/v1/jobs/{job_id}")
-            assert r.status_code == 200 and r.json()["status"] in ("queued", "running", "cancelled", "succeeded"), r.text
+            assert r.status_code == 200 and r.json()["status"] in (
+                "queued",
+                "running",
+                "cancelled",
+                "succeeded",
+            ), r.text
             cancels += 1
 
     ends = {job_id: wait_final(client, job_id, timeout=60)["status"] for job_id in ids}
     for job_id, (iterations, at, _) in zip(ids, plan):
-        expected = {"cancelled"} if iterations == LONG else {"succeeded"} if at is None else {"succeeded", "cancelled"}
+        expected = (
+            {"cancelled"}
+            if iterations == LONG
+            else {"succeeded"}
+            if at is None
+            else {"succeeded", "cancelled"}
+        )
         assert ends[job_id] in expected, (job_id, iterations, at, ends[job_id])
     assert cancels >= JOBS // 2 and list(ends.values()).count("cancelled") >= JOBS // 3
 
     assert server.worker_pids() == workers and len(workers) == WORKERS  # none died, none was added
     server.wait_ready(timeout=5)
-    after = result(client, wait_final(client, submit(client, "/v1/reconstruct", reconstruct_body(SHORT)))["id"])
-    np.testing.assert_allclose(np.asarray(after["motion"]["rotations"]), np.asarray(reference["motion"]["rotations"]), atol=1e-4)
+    after = result(
+        client, wait_final(client, submit(client, "/v1/reconstruct", reconstruct_body(SHORT)))["id"]
+    )
+    np.testing.assert_allclose(
+        np.asarray(after["motion"]["rotations"]), np.asarray(reference["motion"]["rotations"]), atol=1e-4
+    )
     for p in processes:
         assert rss_mib(p) <= rss_before[p] + RSS_SLACK_MIB, (p, rss_before[p], rss_mib(p))
         assert _open_files(p) <= files_before[p] + FD_SLACK, (p, files_before[p], _open_files(p))

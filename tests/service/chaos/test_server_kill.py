@@ -8,22 +8,32 @@ from __future__ import annotations
 import signal
 
 from tests.service.chaos.conftest import (
-    FINISHED, alive, job, reconstruct_body, result, submit, wait_final, wait_iterating, wait_until,
+    FINISHED,
+    alive,
+    job,
+    reconstruct_body,
+    result,
+    submit,
+    wait_final,
+    wait_iterating,
+    wait_until,
 )
 
 LONG, SHORT = 2000, 10
 
 
-def test_a_killed_server_loses_no_accepted_job(servers):
-    first = servers.start()
-    client = first.client
+def test_a_killed_server_loses_no_accepted_job(shared, healthy):
+    first, client = healthy, healthy.client
     done = submit(client, "/v1/sample", {"count": 1, "seed": 3})
     wait_final(client, done)
     kept = result(client, done)
     running = [submit(client, "/v1/reconstruct", reconstruct_body(LONG, seed=s)) for s in (1, 2)]
     for job_id in running:
         wait_iterating(client, job_id)
-    queued = [submit(client, "/v1/reconstruct", reconstruct_body(SHORT)), submit(client, "/v1/sample", {"seed": 4})]
+    queued = [
+        submit(client, "/v1/reconstruct", reconstruct_body(SHORT)),
+        submit(client, "/v1/sample", {"seed": 4}),
+    ]
     assert all(job(client, j)["status"] == "queued" for j in queued)
     workers = first.worker_pids()
 
@@ -31,14 +41,12 @@ def test_a_killed_server_loses_no_accepted_job(servers):
     first.proc.wait(timeout=10)
     wait_until(lambda: not any(alive(p) for p in workers), 15, "the orphaned workers to exit")
 
-    second = servers.start(database=first.database)
-    client = second.client
+    client = shared.restart().client
     for job_id in running:
         body = wait_final(client, job_id, timeout=10)
         assert body["status"] == "failed" and body["error"]["detail"] == "server restarted while running"
     for job_id in queued:
         assert wait_final(client, job_id, timeout=60)["status"] == "succeeded"
     assert result(client, done) == kept
-    accepted = {done, *running, *queued}
-    listed = {j["id"]: j["status"] for j in client.get("/v1/jobs").json()["jobs"]}
-    assert set(listed) == accepted and all(status in FINISHED for status in listed.values())
+    listed = {j["id"]: j["status"] for j in client.get("/v1/jobs", params={"limit": 500}).json()["jobs"]}
+    assert {done, *running, *queued} <= set(listed) and all(status in FINISHED for status in listed.values())

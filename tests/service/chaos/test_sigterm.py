@@ -11,11 +11,19 @@ import time
 
 import httpx
 
-from tests.service.chaos.conftest import job, reconstruct_body, submit, wait_final, wait_iterating, wait_until
 from service.jobs.store import JobStore
+from tests.service.chaos.conftest import (
+    DRAIN_S,
+    alive,
+    job,
+    reconstruct_body,
+    submit,
+    wait_final,
+    wait_iterating,
+    wait_until,
+)
 
-DRAIN_S = 3.0
-SHORT, LONG = 15, 600  # iterations: within the drain timeout, well beyond it
+SHORT, LONG = 15, 2000  # iterations: within the drain timeout, well beyond it
 
 
 def _stream(client: httpx.Client, job_id: str, lines: list[str]) -> None:
@@ -26,16 +34,16 @@ def _stream(client: httpx.Client, job_id: str, lines: list[str]) -> None:
         lines.append(f"closed: {type(exc).__name__}")
 
 
-def test_sigterm_finishes_or_requeues_in_flight_jobs_and_exits_cleanly(servers):
-    server = servers.start(env={"NEMF_DRAIN_TIMEOUT_S": str(DRAIN_S)})
-    client = server.client
+def test_sigterm_finishes_or_requeues_in_flight_jobs_and_exits_cleanly(shared, healthy):
+    server, client = healthy, healthy.client
     long_job = submit(client, "/v1/reconstruct", reconstruct_body(LONG))
     wait_iterating(client, long_job)
     short_job = submit(client, "/v1/reconstruct", reconstruct_body(SHORT, seed=1))
     wait_iterating(client, short_job)
     queued = [submit(client, "/v1/sample", {"seed": s}) for s in (1, 2)]
     lines: list[str] = []
-    streamer = threading.Thread(target=_stream, args=(httpx.Client(base_url=str(client.base_url)), long_job, lines))
+    stream_client = httpx.Client(base_url=str(client.base_url))
+    streamer = threading.Thread(target=_stream, args=(stream_client, long_job, lines))
     streamer.start()
     wait_until(lambda: lines, 10, "the event stream to start")
     workers = server.worker_pids()
@@ -46,6 +54,7 @@ def test_sigterm_finishes_or_requeues_in_flight_jobs_and_exits_cleanly(servers):
     assert server.proc.wait(timeout=DRAIN_S + 15) == 0
     took = time.monotonic() - sent
     streamer.join(timeout=5)
+    stream_client.close()
 
     assert not streamer.is_alive() and took < DRAIN_S + 8
     store = JobStore(server.database)
@@ -53,12 +62,12 @@ def test_sigterm_finishes_or_requeues_in_flight_jobs_and_exits_cleanly(servers):
     requeued = store.get(long_job)
     assert (requeued.status, requeued.worker_pid, requeued.iteration) == ("queued", None, None)
     assert [store.get(j).status for j in queued] == ["queued", "queued"]
-    assert not any(p in server.worker_pids() for p in workers)
+    assert not any(alive(p) for p in workers)
 
-    client = servers.start(database=server.database).client
+    client = shared.restart().client
     for job_id in queued:
         assert wait_final(client, job_id)["status"] == "succeeded"
-    assert wait_iterating(client, long_job)["progress"]["total"] == LONG  # runs again, from the start
+    assert wait_iterating(client, long_job)["progress"]["total"] == LONG  # it runs again
     client.delete(f"/v1/jobs/{long_job}")
     assert wait_final(client, long_job)["status"] == "cancelled"
     assert job(client, short_job)["status"] == "succeeded"

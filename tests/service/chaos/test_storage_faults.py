@@ -20,7 +20,13 @@ import resource
 from contextlib import contextmanager
 
 from tests.service.chaos.conftest import (
-    WORKERS, job, reconstruct_body, result, submit, wait_final, wait_iterating, wait_until,
+    WORKERS,
+    reconstruct_body,
+    result,
+    submit,
+    wait_final,
+    wait_iterating,
+    wait_until,
 )
 
 FULL_BYTES = 1024
@@ -93,7 +99,9 @@ def test_a_read_only_database_answers_503_until_it_is_writable(healthy):
 
 def test_a_full_disk_answers_503_and_a_job_ending_meanwhile_keeps_its_result(healthy):
     server, client = healthy, healthy.client
-    reference = result(client, wait_final(client, submit(client, "/v1/reconstruct", reconstruct_body(JOB_ITERATIONS)))["id"])
+    reference = result(
+        client, wait_final(client, submit(client, "/v1/reconstruct", reconstruct_body(JOB_ITERATIONS)))["id"]
+    )
     finished = submit(client, "/v1/sample", {"seed": 5})
     wait_final(client, finished)
     kept = result(client, finished)
@@ -101,7 +109,11 @@ def test_a_full_disk_answers_503_and_a_job_ending_meanwhile_keeps_its_result(hea
     wait_iterating(client, running)
     with disk_full([server.pid, *server.worker_pids()]):
         _assert_fault_answers(server, finished)
-        wait_until(lambda: "job store unavailable, retrying" in server.log(), 60, "the job's result to wait for the disk")
+        wait_until(
+            lambda: "job store unavailable, retrying" in server.log(),
+            60,
+            "the job's result to wait for the disk",
+        )
     assert wait_final(client, running, timeout=30)["status"] == "succeeded"
     assert result(client, running)["motion"]["rotations"] == reference["motion"]["rotations"]
     _assert_recovered(server, finished, kept)
