@@ -28,25 +28,33 @@ def _gmp_translation(model: NeMFModel, local_R: torch.Tensor, fps: float, start)
 
 
 def decode_tensors(
-    model: NeMFModel, z_local: torch.Tensor, z_global: torch.Tensor, fps: float | None = None, start: torch.Tensor | None = None
+    model: NeMFModel,
+    z_local: torch.Tensor,
+    z_global: torch.Tensor,
+    fps: float | None = None,
+    start: torch.Tensor | None = None,
+    frames: int | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Local rotations (B, T, J, 3, 3) and root positions (B, T, 3) in metres for latents (B, Zl), (B, Zg).
 
     The clip's span is rendered at ``fps`` (default: the model's; 60, 120, 240 super-sample the field).
     Translation integrates the GMP's velocity from ``start`` (B, 3) (default: the origin), with the GMP's
     height. The GMP is a convolution trained at the model's rate, so at other rates it runs on the frames
-    at the model's rate and its path is interpolated linearly. Differentiable with respect to the latents.
+    at the model's rate and its path is interpolated linearly. ``frames`` (at the model's rate, default
+    the clip length) renders only the start of the clip: a short motion costs only its own frames.
+    Differentiable with respect to the latents.
     """
     fps = fps or model.fps
     L = model.clip_length
-    t = clip_times(L, L, step=model.fps / fps, device=z_local.device)
+    n = frames or L
+    t = clip_times(n, L, step=model.fps / fps, device=z_local.device)
     local_R = _local_rotations(model, z_local, z_global, t)
     if fps == model.fps:
         return local_R, _gmp_translation(model, local_R, fps, start)
-    base = _local_rotations(model, z_local, z_global, clip_times(L, L, device=z_local.device))
-    path = _gmp_translation(model, base, model.fps, start)  # (B, L, 3) at the model's rate
+    base = _local_rotations(model, z_local, z_global, clip_times(n, L, device=z_local.device))
+    path = _gmp_translation(model, base, model.fps, start)  # (B, n, 3) at the model's rate
     src = torch.arange(t.shape[0], dtype=torch.float64, device=t.device) * (model.fps / fps)
-    i0 = src.floor().long().clamp(max=L - 2)
+    i0 = src.floor().long().clamp(min=0, max=max(n - 2, 0))
     w = (src - i0).to(path.dtype)[None, :, None]
     return local_R, path[:, i0] * (1 - w) + path[:, i0 + 1] * w
 

@@ -103,6 +103,16 @@ def prepare_file(name: str, data: bytes, config: BuildConfig) -> PreparedFile:
     return PreparedFile(name, sha1, motion, source_fps=raw.fps)
 
 
+def cached_motion_path(folder: Path, sha1: str, adapter: str, fps: float) -> Path:
+    """Where a build with this adapter and frame rate keeps the prepared motion of a file (by its SHA-1)."""
+    return Path(folder) / "cache" / f"{_cache_key(sha1, BuildConfig(adapter=adapter, fps=fps))}.npz"
+
+
+def load_cached_motion(path: Path) -> Motion:
+    """The prepared motion (dataset skeleton, metres, dataset fps) of one file from the build cache."""
+    return _load_cached(path, "", "").motion
+
+
 def _save_cached(path: Path, item: PreparedFile) -> None:
     m = item.motion
     tmp = path.with_suffix(".tmp.npz")

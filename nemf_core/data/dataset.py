@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
 from nemf_core.data.build import CLIP_ARRAYS
+from nemf_core.motion import Motion
 from nemf_core.profile import SkeletonProfile
 from nemf_core.skeleton import Skeleton
 
@@ -72,3 +74,17 @@ class DatasetFolder:
 
     def file_record(self, index: int) -> dict:
         return self.manifest["files"][index]
+
+    def motions(self, split: str) -> Iterator[tuple[dict, Motion]]:
+        """(file record, whole prepared motion) of each file of a split, in manifest order, from the
+        build's per-file cache: the dataset's skeleton, metres, the dataset's fps, world frame as recorded."""
+        from nemf_core.data.build import cached_motion_path, load_cached_motion
+
+        cfg = self.manifest["config"]
+        for record in self.manifest["files"]:
+            if record["split"] != split:
+                continue
+            path = cached_motion_path(self.path, record["sha1"], cfg["adapter"], float(cfg["fps"]))
+            if not path.exists():
+                raise FileNotFoundError(f"{path}: the build cache of {record['name']} is missing; re-run `nemf data build`")
+            yield record, load_cached_motion(path)

@@ -49,16 +49,26 @@ def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (x * mask).sum() / mask.sum().clamp_min(1.0)
 
 
-def energy(model: NeMFModel, z_local: torch.Tensor, z_global: torch.Tensor, targets: Targets, cfg: TTOConfig) -> torch.Tensor:
-    """The TTO energy (a scalar) of latents against targets."""
+def energy(
+    model: NeMFModel,
+    z_local: torch.Tensor,
+    z_global: torch.Tensor,
+    targets: Targets,
+    cfg: TTOConfig,
+    target_kinematics: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> torch.Tensor:
+    """The TTO energy (a scalar) of latents against targets of T <= clip length frames (the field is
+    rendered for those T frames only). ``target_kinematics``: the targets' pelvis-frame rotations and
+    positions, if already computed."""
     sk = model.skeleton
     offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
     start = targets.root_positions[:, 0]
+    T = targets.root_positions.shape[1]
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-        local_R, root = decode_tensors(model, z_local, z_global, start=start)
+        local_R, root = decode_tensors(model, z_local, z_global, start=start, frames=T)
     local_R, root = local_R.float(), root.float()
     G, P = pelvis_frame_kinematics(local_R, offsets, sk.parents)
-    G_t, P_t = targets.pelvis_frame(offsets, sk.parents)
+    G_t, P_t = target_kinematics or targets.pelvis_frame(offsets, sk.parents)
     jm = targets.joint_mask
     rot = _masked_mean(geodesic_distance(G[..., 1:, :, :], G_t[..., 1:, :, :]), jm[..., 1:])
     ori = _masked_mean(geodesic_distance(local_R[..., 0, :, :], targets.local_rotmats[..., 0, :, :]), jm[..., 0])
@@ -89,10 +99,11 @@ def optimize_latents(
     milestones = sorted({max(1, round(cfg.iterations * k / 3)) for k in (1, 2)})
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=milestones, gamma=cfg.decay)
     losses: list[float] = []
+    kin = targets.pelvis_frame(torch.as_tensor(model.skeleton.offsets, dtype=torch.float32), model.skeleton.parents)
     for it in range(cfg.iterations):
         if should_stop is not None and should_stop():
             return OptimizationResult(zl.detach(), zg.detach(), it, True, losses)
-        loss = energy(model, zl, zg, targets, cfg)
+        loss = energy(model, zl, zg, targets, cfg, kin)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -11,7 +11,8 @@ from nemf_core.features import pelvis_frame_kinematics
 
 @dataclass
 class Targets:
-    """Observations of B clips of T frames at the model's frame rate, canonicalized, in metres.
+    """Observations of B clips of T frames at the model's frame rate, canonicalized, in metres; T may be
+    less than the model's clip length (the first T frames of a clip).
 
     local_rotmats: (B, T, J, 3, 3) local rotations (joint 0: world root orientation).
     root_positions: (B, T, 3) world root positions.

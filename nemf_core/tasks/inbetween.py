@@ -11,86 +11,103 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
 import torch
 
 from nemf_core.checkpoint import NeMFModel
-from nemf_core.features import motion_from_tensors
 from nemf_core.io.keyframes import Keyframes
 from nemf_core.motion import Motion
+from nemf_core.motion_ops import face_forward_tensors, up_index
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ProgressCallback
-from nemf_core.rotations import quat_conjugate, quat_multiply, quat_slerp
+from nemf_core.rotations import matrix_to_quat, quat_to_matrix
 from nemf_core.synthesis import decode_tensors
-from nemf_core.tasks.common import TaskInputError, canonicalize, encode, mean_pose, motion_tensors, pad_to_clip, uncanonicalize
+from nemf_core.tasks.common import TaskInputError, encode, mean_pose, pad_to_clip
+from nemf_core.tasks.keyframe_fill import fill_points, fill_quats, restore_points, restore_quats
 
 
-def _smoothstep(w: np.ndarray) -> np.ndarray:
-    return w * w * (3.0 - 2.0 * w)
+def slerp_fill_tensors(
+    model: NeMFModel, quats: torch.Tensor, root: torch.Tensor, rotation_mask: torch.Tensor, root_mask: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The paper's initialization, batched: per-joint SLERP and root LERP between the observed values.
+
+    quats (B, T, J, 4) local wxyz, root (B, T, 3) metres, valid where rotation_mask (B, T, J) and
+    root_mask (B, T) are true. Joints never observed take the training data's mean pose; a clip whose
+    root is never observed stands at the origin at the training data's mean root height.
+    """
+    q = fill_quats(quats, rotation_mask, default=torch.from_numpy(mean_pose(model)))
+    p = fill_points(root, root_mask)
+    stand = torch.zeros(3, dtype=root.dtype)
+    stand[up_index(model.skeleton.up_axis)] = float(model.normalizer.root_height_mean)
+    p = torch.where(root_mask.any(-1)[:, None, None], p, stand.expand_as(p))
+    return q, p
 
 
-def _segments(frames: np.ndarray, length: int, smooth: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For every frame: the indices (into ``frames``) of the keyframes before and after, and the weight
-    of the later one (held constant before the first and after the last keyframe)."""
-    t = np.arange(length)
-    hi = np.clip(np.searchsorted(frames, t, side="left"), 0, len(frames) - 1)
-    lo = np.clip(hi - (frames[hi] > t), 0, len(frames) - 1)
-    span = np.maximum(frames[hi] - frames[lo], 1)
-    w = np.clip((t - frames[lo]) / span, 0.0, 1.0)
-    return lo, hi, _smoothstep(w) if smooth else w
+def inbetween_tensors(
+    model: NeMFModel,
+    quats: torch.Tensor,
+    root: torch.Tensor,
+    rotation_mask: torch.Tensor,
+    root_mask: torch.Tensor,
+    config: TTOConfig = TTOConfig(),
+    callback: ProgressCallback | None = None,
+    should_stop=None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """In-between B clips of the same length T <= the model's clip at the model's frame rate, on its
+    skeleton, in metres, in any world frame: (quats (B, T, J, 4), root (B, T, 3)) as in
+    :func:`slerp_fill_tensors`. Returns the completed clips, equal to the input where observed.
+
+    Each clip is turned to face forward at its first frame (the frame the model was trained in),
+    filled by SLERP/LERP, encoded, optimized against the observed values only for
+    ``config.iterations`` (rendering only its T frames), decoded, turned back and corrected.
+    """
+    B, T, J = quats.shape[:3]
+    if T > model.clip_length:
+        raise TaskInputError(f"length {T} is more than the model's clip of {model.clip_length} frames")
+    dtype = quats.dtype
+    fill_q, fill_p = slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
+    local_R = quat_to_matrix(fill_q).float()
+    fwd = torch.as_tensor(model.profile.root_forward, dtype=torch.float32)
+    root_R, canon_p, R, shift = face_forward_tensors(local_R[:, :, 0], fill_p.float(), fwd, model.skeleton.up_axis)
+    local_R = torch.cat([root_R[:, :, None], local_R[:, :, 1:]], dim=2)
+    L = model.clip_length
+    z_l, z_g = encode(model, pad_to_clip(local_R, L), pad_to_clip(canon_p, L))
+    if config.iterations > 0:
+        targets = Targets(local_R, canon_p, rotation_mask.float(), root_mask.float())
+        res = optimize_latents(model, targets, z_l, z_g, config, callback, should_stop)
+        z_l, z_g = res.z_local, res.z_global
+    with torch.no_grad():
+        out_R, out_p = decode_tensors(model, z_l, z_g, start=canon_p[:, 0], frames=T)
+    # back to the caller's frame: world = R^T canonical - shift
+    out_R = out_R.to(dtype)
+    Rd = R.to(dtype)
+    out_R = torch.cat([(Rd.transpose(-1, -2)[:, None] @ out_R[:, :, 0])[:, :, None], out_R[:, :, 1:]], dim=2)
+    out_p = out_p.to(dtype) @ Rd - shift.to(dtype)[:, None]
+    out_q = restore_quats(matrix_to_quat(out_R), quats, rotation_mask)
+    return out_q, restore_points(out_p, root, root_mask)
 
 
-def interpolate_quats(frames: np.ndarray, quats: np.ndarray, length: int, smooth: bool = False) -> np.ndarray:
-    """(length, 4) SLERP through (K, 4) quaternions at sorted frames, held at both ends."""
-    lo, hi, w = _segments(frames, length, smooth)
-    q = torch.from_numpy(quats)
-    return quat_slerp(q[lo], q[hi], torch.from_numpy(w)).numpy()
-
-
-def interpolate_points(frames: np.ndarray, points: np.ndarray, length: int, smooth: bool = False) -> np.ndarray:
-    """(length, 3) LERP through (K, 3) points at sorted frames, held at both ends."""
-    lo, hi, w = _segments(frames, length, smooth)
-    return points[lo] * (1 - w[:, None]) + points[hi] * w[:, None]
+def keyframe_tensors(kf: Keyframes) -> tuple[torch.Tensor, ...]:
+    """Dense (1, T, ...) float64 tensors and masks of keyframes (units as given): quats, root, masks."""
+    T, J = kf.length, kf.skeleton.num_joints
+    quats = torch.zeros(1, T, J, 4, dtype=torch.float64)
+    quats[..., 0] = 1.0
+    root = torch.zeros(1, T, 3, dtype=torch.float64)
+    rot_mask = torch.zeros(1, T, J, dtype=torch.bool)
+    root_mask = torch.zeros(1, T, dtype=torch.bool)
+    f = torch.from_numpy(kf.frames)
+    quats[0, f] = torch.from_numpy(kf.rotations).double()
+    root[0, f] = torch.from_numpy(kf.root_positions).double()
+    rot_mask[0, f] = torch.from_numpy(kf.rotation_mask)
+    root_mask[0, f] = torch.from_numpy(kf.root_mask)
+    return quats, root, rot_mask, root_mask
 
 
 def slerp_fill(model: NeMFModel, kf: Keyframes) -> Motion:
-    """The paper's initialization: per-joint SLERP and root LERP between the given keyframe values."""
-    J, T = kf.skeleton.num_joints, kf.length
-    neutral = mean_pose(model)
-    rotations = np.empty((T, J, 4))
-    for j in range(J):
-        given = kf.rotation_mask[:, j]
-        if given.any():
-            rotations[:, j] = interpolate_quats(kf.frames[given], kf.rotations[given, j], T)
-        else:
-            rotations[:, j] = neutral[j]
-    if kf.root_mask.any():
-        root = interpolate_points(kf.frames[kf.root_mask], kf.root_positions[kf.root_mask], T)
-    else:
-        root = np.zeros((T, 3))
-        root[:, 1 if kf.skeleton.up_axis == "y" else 2] = float(model.normalizer.root_height_mean)
-    return Motion(kf.skeleton, rotations, root, kf.fps)
-
-
-def restore_keyframes(motion: Motion, kf: Keyframes) -> Motion:
-    """The motion with every given keyframe value exact, residuals spread smoothly between keyframes."""
-    T = motion.num_frames
-    rotations = motion.rotations.copy()
-    for j in range(kf.skeleton.num_joints):
-        given = kf.rotation_mask[:, j]
-        if not given.any():
-            continue
-        f = kf.frames[given]
-        pred = torch.from_numpy(motion.rotations[f, j])
-        residual = quat_multiply(torch.from_numpy(kf.rotations[given, j]), quat_conjugate(pred)).numpy()
-        residual *= np.sign(residual[:, :1] + 1e-12)  # shortest arcs
-        spread = interpolate_quats(f, residual, T, smooth=True)
-        rotations[:, j] = quat_multiply(torch.from_numpy(spread), torch.from_numpy(rotations[:, j])).numpy()
-    root = motion.root_positions.copy()
-    if kf.root_mask.any():
-        f = kf.frames[kf.root_mask]
-        root += interpolate_points(f, kf.root_positions[kf.root_mask] - motion.root_positions[f], T, smooth=True)
-    return motion.replace(rotations=rotations, root_positions=root)
+    """The initialization of :func:`inbetween` as a motion, in metres."""
+    quats, root, rot_mask, root_mask = keyframe_tensors(kf)
+    keys = Motion(kf.skeleton, quats[0].numpy(), root[0].numpy(), kf.fps).to_units("m")
+    q, p = slerp_fill_tensors(model, quats, torch.from_numpy(keys.root_positions)[None], rot_mask, root_mask)
+    return keys.replace(rotations=q[0].numpy(), root_positions=p[0].numpy())
 
 
 def inbetween(
@@ -108,23 +125,8 @@ def inbetween(
         raise TaskInputError(f"length {keyframes.length} is more than the model's clip of {model.clip_length} frames")
     cfg = replace(config or TTOConfig(), iterations=iterations)
     model.check_skeleton(keyframes.skeleton)
-    fill = slerp_fill(model, keyframes)
-    c = canonicalize(model, fill)
-    T, L = keyframes.length, model.clip_length
-    local_R, root = motion_tensors(c.motion)
-    padded_R, padded_root = pad_to_clip(local_R, L), pad_to_clip(root, L)
-    z_l, z_g = encode(model, padded_R, padded_root)
-    if iterations > 0:
-        targets = Targets.full(padded_R, padded_root)
-        targets.joint_mask.zero_()
-        targets.root_mask.zero_()
-        f = torch.from_numpy(keyframes.frames)
-        targets.joint_mask[0, f] = torch.from_numpy(keyframes.rotation_mask).float()
-        targets.root_mask[0, f] = torch.from_numpy(keyframes.root_mask).float()
-        res = optimize_latents(model, targets, z_l, z_g, cfg, callback, should_stop)
-        z_l, z_g = res.z_local, res.z_global
-    with torch.no_grad():
-        R_out, root_out = decode_tensors(model, z_l, z_g, start=root[:, 0])
-    decoded = motion_from_tensors(R_out[0, :T], root_out[0, :T], model.skeleton, model.fps)
-    world = uncanonicalize(c, decoded).to_units("m")
-    return restore_keyframes(world, keyframes).to_units(keyframes.units)
+    quats, root, rot_mask, root_mask = keyframe_tensors(keyframes)
+    keys = Motion(keyframes.skeleton, quats[0].numpy(), root[0].numpy(), keyframes.fps).to_units("m")
+    root_m = torch.from_numpy(keys.root_positions)[None]
+    out_q, out_p = inbetween_tensors(model, quats, root_m, rot_mask, root_mask, cfg, callback, should_stop)
+    return keys.replace(rotations=out_q[0].numpy(), root_positions=out_p[0].numpy()).to_units(keyframes.units)

@@ -7,7 +7,8 @@ from nemf_core.errors import MotionFormatError
 from nemf_core.io import json_motion, keyframes as kfio
 from nemf_core.motion_ops import drop_root
 from nemf_core.rotations import quat_multiply, quat_conjugate
-from nemf_core.tasks.inbetween import inbetween, interpolate_quats, slerp_fill
+from nemf_core.tasks.inbetween import inbetween, slerp_fill
+from nemf_core.tasks.keyframe_fill import fill_quats
 from tests.data.corpus import walker
 
 
@@ -76,7 +77,12 @@ def test_slerp_fill_interpolates_between_keyframes(model, truth):
     kf = kfio.from_dict(keyframe_doc(truth, [0, 40]), model.skeleton)
     fill = slerp_fill(model, kf)
     np.testing.assert_allclose(fill.root_positions[20], (truth.root_positions[0] + truth.root_positions[40]) / 2, atol=1e-9)
-    q = interpolate_quats(np.array([0, 10]), np.array([[1.0, 0, 0, 0], [0.0, 1, 0, 0]]), 12)
+    keys = torch.zeros(1, 12, 1, 4, dtype=torch.float64)
+    keys[0, 0, 0] = torch.tensor([1.0, 0, 0, 0])
+    keys[0, 10, 0] = torch.tensor([0.0, 1, 0, 0])
+    mask = torch.zeros(1, 12, 1, dtype=torch.bool)
+    mask[0, [0, 10]] = True
+    q = fill_quats(keys, mask)[0, :, 0].numpy()
     np.testing.assert_allclose(q[5], [np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0], atol=1e-9)
     np.testing.assert_allclose(q[11], [0, 1, 0, 0], atol=1e-12)  # held after the last keyframe
 
