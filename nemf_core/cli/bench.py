@@ -101,6 +101,80 @@ def speed(
             typer.echo(f"| {name} | {part} | {a:.4f} | {b:.4f} | x{a / b:.2f} | {600 * a:.0f} / {600 * b:.0f} |")
 
 
+
+def _ints(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
+@app.command()
+def inbetween(
+    data: DataOpt = Path("cache/bandai"),
+    checkpoint: Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")] = None,
+    split: Annotated[str, typer.Option(help="the split scored (train windows give the L2P normalization)")] = "test",
+    protocols: Annotated[str, typer.Option(help="comma-separated: lafan1, nemf")] = "lafan1,nemf",
+    transitions: Annotated[str, typer.Option(help="LAFAN1 transition lengths (frames)")] = "5,15,30",
+    gaps: Annotated[str, typer.Option(help="NeMF protocol: centred gap lengths (frames)")] = "10,20,30",
+    keyframe_steps: Annotated[str, typer.Option(help="NeMF protocol: keyframe spacings (frames)")] = "5,10,15,20",
+    limit: Annotated[int | None, typer.Option(min=1, help="at most N windows (and N clips), evenly spaced over the split")] = None,
+    iterations: Annotated[int, typer.Option(min=0, help="TTO iterations of NeMF")] = 600,
+    batch_size: Annotated[int, typer.Option(min=1, help="windows optimized together")] = 64,
+    bf16: Annotated[bool, typer.Option(help="bfloat16 autocast in the TTO")] = False,
+    threads: Annotated[int | None, typer.Option(min=1, help="torch CPU threads (1 is fastest on a busy machine)")] = None,
+    csv: Annotated[Path | None, typer.Option(help="also write every row to this CSV file")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON rows instead of tables")] = False,
+) -> None:
+    """In-betweening: LAFAN1 protocol (L2Q, L2P, NPSS) and NeMF protocol (errors on missing frames) for
+    NeMF, Interp and Zero-Vel on the same windows (BENCHMARKS.md sections 1 and 2)."""
+    import sys
+    import time
+
+    import torch
+
+    from nemf_core.bench import inbetween as bench
+    from nemf_core.checkpoint import load_checkpoint
+    from nemf_core.data.dataset import DatasetFolder
+
+    if threads:
+        torch.set_num_threads(threads)
+    model = load_checkpoint(checkpoint)
+    ds = DatasetFolder(data)
+    model.check_skeleton(ds.skeleton)
+    wanted = {p.strip() for p in protocols.split(",")}
+    if unknown := wanted - {"lafan1", "nemf"}:
+        raise typer.BadParameter(f"unknown protocol(s) {sorted(unknown)}", param_hint="--protocols")
+    started = time.perf_counter()
+
+    def log(msg: str) -> None:
+        print(f"[{time.perf_counter() - started:7.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    methods = bench.methods_for(model, iterations, batch_size, bf16, progress=lambda k: log(f"  NeMF {k} done"))
+    rows: list[dict] = []
+    if "lafan1" in wanted:
+        windows = bench.lafan_windows(model, (m for _, m in ds.motions(split)))
+        total = len(windows)
+        windows = windows.subset(limit)
+        std = bench.position_std(model, bench.lafan_windows(model, (m for _, m in ds.motions("train"))))
+        log(f"LAFAN1: {len(windows)} of {total} {split} windows")
+        rows += bench.benchmark_lafan(model, windows, std, methods, _ints(transitions))
+    if "nemf" in wanted:
+        clips = bench.split_clips(ds, split)
+        total = len(clips)
+        clips = clips.subset(limit)
+        log(f"NeMF protocol: {len(clips)} of {total} {split} clips")
+        nemf_methods = {k: v for k, v in methods.items() if k != "Zero-Vel"}
+        rows += bench.benchmark_nemf_protocol(model, clips, nemf_methods, _ints(gaps), _ints(keyframe_steps))
+    log("done")
+    if csv is not None:
+        bench.write_csv(rows, csv)
+    if as_json:
+        typer.echo(json.dumps(rows))
+        return
+    setup = f"{iterations} TTO iterations{' (bf16)' if bf16 else ''}, {'model ' + str(checkpoint) if checkpoint else 'bundled model'}"
+    for line in bench.format_tables(rows, split, setup):
+        typer.echo(line)
+
 from nemf_core.cli.bench_service import service
 
 app.command("service")(service)
+
+
