@@ -24,6 +24,8 @@ class Settings(BaseSettings):
     threads_per_worker: int | None = Field(None, ge=1)
     queue_limit: int = Field(32, ge=1)  # queued (not yet running) jobs before 429
     max_frames: int = Field(128, ge=1)
+    # reconstruction takes longer motions in overlapping windows (one batched optimization of all windows)
+    max_reconstruct_frames: int = Field(512, ge=1)
     max_keyframes: int = Field(128, ge=1)
     max_iterations: int = Field(2000, ge=0)
     max_body_bytes: int = Field(5_000_000, ge=1)

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 
 from nemf_core.checkpoint import NeMFModel
 from nemf_core.features import motion_from_tensors
 from nemf_core.motion import Motion
+from nemf_core.motion_ops import resample
+from nemf_core.rotations import quat_slerp
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ProgressCallback
 from nemf_core.synthesis import decode_tensors
-from nemf_core.tasks.common import Canonical, canonicalize, encode, motion_tensors, pad_to_clip, uncanonicalize
+from nemf_core.tasks.common import Canonical, canonicalize, encode, motion_tensors, pad_to_clip, to_model_skeleton, uncanonicalize
+from nemf_core.tasks.keyframe_fill import smoothstep
 
 
 @dataclass
@@ -60,6 +64,73 @@ def render(model: NeMFModel, z_local: torch.Tensor, z_global: torch.Tensor, fram
     return uncanonicalize(frame.canonical, result)
 
 
+def window_starts(num_frames: int, length: int, hop: int) -> list[int]:
+    """Starts of ``length``-frame windows every ``hop`` frames covering ``num_frames`` (> length), the last
+    one ending at the last frame."""
+    starts = list(range(0, num_frames - length, hop))
+    return starts + [num_frames - length]
+
+
+def blend_windows(pieces: list[Motion], starts: list[int], num_frames: int) -> Motion:
+    """One motion of ``num_frames`` from overlapping pieces (same skeleton, units and fps) placed at
+    ``starts`` (frames, increasing): in each overlap the later piece takes over with smoothstep weights,
+    rotations by SLERP and root positions by LERP, so there is no seam."""
+    J = pieces[0].skeleton.num_joints
+    rotations = np.zeros((num_frames, J, 4))
+    root = np.zeros((num_frames, 3))
+    end = 0
+    for piece, s in zip(pieces, starts):
+        n = min(piece.num_frames, num_frames - s)
+        q, p = piece.rotations[:n], piece.root_positions[:n]
+        overlap = max(0, end - s)
+        if overlap:
+            w = smoothstep(torch.arange(1, overlap + 1, dtype=torch.float64) / (overlap + 1))
+            old_q = torch.from_numpy(rotations[s : s + overlap])
+            rotations[s : s + overlap] = quat_slerp(old_q, torch.from_numpy(q[:overlap]), w[:, None]).numpy()
+            root[s : s + overlap] = root[s : s + overlap] * (1 - w[:, None].numpy()) + p[:overlap] * w[:, None].numpy()
+        rotations[s + overlap : s + n] = q[overlap:n]
+        root[s + overlap : s + n] = p[overlap:n]
+        end = s + n
+    return pieces[0].replace(rotations=rotations, root_positions=root)
+
+
+def reconstruct_windows(
+    model: NeMFModel,
+    motion: Motion,
+    iterations: int = 600,
+    fps: float | None = None,
+    config: TTOConfig | None = None,
+    callback: ProgressCallback | None = None,
+    should_stop=None,
+    hop: int | None = None,
+) -> Motion:
+    """Reconstruction of a motion longer than the model's clip: clips of the model's length every ``hop``
+    frames (default half a clip) at the model's rate, each canonicalized on its own, encoded and refined
+    in one batched optimization, decoded at ``fps`` and blended across their overlaps."""
+    cfg = replace(config or TTOConfig(), iterations=iterations)
+    L = model.clip_length
+    m = resample(to_model_skeleton(model, motion).to_units("m"), model.fps)
+    T = m.num_frames
+    starts = window_starts(T, L, hop or L // 2)
+    canon = [canonicalize(model, m.frames(s, s + L)) for s in starts]
+    tensors = [motion_tensors(c.motion) for c in canon]
+    local_R = torch.cat([t[0] for t in tensors])
+    root = torch.cat([t[1] for t in tensors])
+    z_l, z_g = encode(model, local_R, root)
+    if iterations > 0:
+        res = optimize_latents(model, Targets.full(local_R, root), z_l, z_g, cfg, callback, should_stop)
+        z_l, z_g = res.z_local, res.z_global
+    out_fps = fps or model.fps
+    r = out_fps / model.fps
+    pieces = []
+    for k, c in enumerate(canon):
+        frame = FittedLatents(z_l[k : k + 1], z_g[k : k + 1], c, root[k : k + 1, 0], L)
+        pieces.append(render(model, frame.z_local, frame.z_global, frame, out_fps).to_units("m"))
+    total = int(round((T - 1) * r)) + 1
+    out = blend_windows(pieces, [int(round(s * r)) for s in starts], total)
+    return out.to_units(motion.skeleton.units)
+
+
 def reconstruct(
     model: NeMFModel,
     motion: Motion,
@@ -71,9 +142,13 @@ def reconstruct(
 ) -> Motion:
     """Encode the motion, refine the latents for ``iterations`` TTO steps (0: encoder alone), decode.
 
-    The motion may be on the model's skeleton or the raw skeleton of its training data, in any units and
-    frame rate, up to the model's clip length once resampled. The result covers the same time span at
-    ``fps`` (default: the model's), in the input's units, on the model's skeleton.
+    The motion may be on the model's skeleton or the raw skeleton of its training data, in any units,
+    frame rate and length (longer than the model's clip: :func:`reconstruct_windows`). The result
+    covers the same time span at ``fps`` (default: the model's), in the input's units, on the model's
+    skeleton.
     """
+    frames = resample(motion, model.fps).num_frames if motion.fps != model.fps else motion.num_frames
+    if frames > model.clip_length:
+        return reconstruct_windows(model, motion, iterations, fps, config, callback, should_stop)
     fit = fit_latents(model, motion, iterations, config, callback, should_stop)
     return render(model, fit.z_local, fit.z_global, fit, fps)

@@ -65,12 +65,13 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
     s = state.settings
     decoded = decode_inputs(spec, state.skeleton, min(state.clip_length(), s.max_frames), s.max_keyframes)
     fps = float(state.metadata["fps"])
+    limit = s.max_reconstruct_frames if spec["kind"] == "reconstruct" else s.max_frames
     for name, value in decoded.items():
         if not isinstance(value, Motion):
             continue
         frames = round((value.num_frames - 1) * fps / value.fps) + 1
-        if frames > s.max_frames:
-            raise invalid(name, f"{frames} frames at {fps:g} fps is more than the limit of {s.max_frames}")
+        if frames > limit:
+            raise invalid(name, f"{frames} frames at {fps:g} fps is more than the limit of {limit}")
         if spec["kind"] != "fit":
             onto_skeleton(value, state.skeleton, state.adapter)  # SkeletonMismatchError -> 422
     opts = spec["options"]

@@ -4,8 +4,7 @@ import pytest
 from nemf_core.checkpoint import SkeletonMismatchError, load_checkpoint
 from nemf_core.kinematics import motion_global_positions
 from nemf_core.motion_ops import drop_root
-from nemf_core.tasks.common import TaskInputError
-from nemf_core.tasks.reconstruct import reconstruct
+from nemf_core.tasks.reconstruct import blend_windows, reconstruct, window_starts
 from tests.data.corpus import walker
 
 
@@ -39,13 +38,56 @@ def test_optimization_brings_the_reconstruction_closer(model):
     assert err[1] < err[0]
 
 
-def test_motions_longer_than_a_clip_and_other_skeletons_are_refused(model):
-    with pytest.raises(TaskInputError, match="at most 128"):
-        reconstruct(model, walker(200, seed=6), iterations=0)
+def test_other_skeletons_are_refused(model):
     other = walker(40, seed=7)
     other = other.replace(skeleton=other.skeleton.replace(names=tuple(n + "_x" for n in other.skeleton.names)))
     with pytest.raises(SkeletonMismatchError):
         reconstruct(model, other, iterations=0)
+
+
+def test_window_starts_cover_the_motion_and_end_at_its_last_frame():
+    assert window_starts(300, 128, 64) == [0, 64, 128, 172]
+    assert window_starts(129, 128, 64) == [0, 1]
+
+
+def test_blending_crosses_over_smoothly_and_keeps_each_piece_outside_the_overlap(model):
+    base = drop_root(walker(10, seed=1)).to_units("m")
+    a = base.replace(root_positions=np.zeros((10, 3)))
+    b = base.replace(root_positions=np.ones((10, 3)))
+    out = blend_windows([a, b], [0, 6], 16)
+    x = out.root_positions[:, 0]
+    assert out.num_frames == 16 and np.all(x[:6] == 0) and np.all(x[10:] == 1)
+    assert np.all(np.diff(x[5:11]) > 0) and 0 < x[6] < 0.5 < x[9] < 1
+
+
+@pytest.mark.parametrize("fps", [None, 60])
+def test_motions_longer_than_a_clip_are_reconstructed_in_blended_windows(model, fps):
+    raw = walker(300, seed=6)
+    out = reconstruct(model, raw, iterations=0, fps=fps)
+    r = (fps or 30) // 30
+    assert out.num_frames == 299 * r + 1 and out.skeleton.units == "cm"
+    # before the second window starts (frame 64), the result is the first window's reconstruction alone
+    first = reconstruct(model, raw.frames(0, 128), iterations=0, fps=fps)
+    np.testing.assert_allclose(out.root_positions[: 64 * r], first.root_positions[: 64 * r], atol=1e-4)
+    np.testing.assert_allclose(np.abs(out.rotations[: 64 * r]), np.abs(first.rotations[: 64 * r]), atol=1e-4)
+
+
+def test_a_long_real_motion_has_no_seam_where_windows_meet(bandai_bvh_texts):
+    from nemf_core.io import bvh
+    from nemf_core.motion_ops import resample
+
+    model = load_checkpoint(None)  # the bundled model
+    slow = bvh.loads(bandai_bvh_texts[0])  # 128 frames at 30 fps, played at 15 fps: 255 frames at the model's rate
+    slow = slow.replace(fps=slow.fps / 2)
+    out = reconstruct(model, slow, iterations=0)
+    truth = motion_global_positions(resample(drop_root(slow), 30.0).to_units(out.skeleton.units))
+    P = motion_global_positions(out)
+    assert P.shape == truth.shape
+    pose_error = np.linalg.norm((P - P[:, :1]) - (truth - truth[:, :1]), axis=-1)
+    assert pose_error.mean() < 10.0  # cm, root-relative, encoder alone, of a motion slowed out of the data
+    step = np.linalg.norm(np.diff(P, axis=0), axis=-1).max(axis=-1)  # fastest joint's step per frame, cm
+    true_step = np.linalg.norm(np.diff(truth, axis=0), axis=-1).max(axis=-1)
+    assert step.max() < 1.5 * true_step.max() + 0.5
 
 
 def test_reconstruct_command_writes_a_bvh(tiny_checkpoint, tmp_path):

@@ -54,8 +54,15 @@ def test_options_out_of_range_and_unknown_fields_are_422(client):
 
 
 def test_too_many_frames_is_422(client):
-    body = _problem(client.post("/v1/reconstruct", json={"motion": motion_doc(130)}), 422)
-    assert "130 frames" in body["detail"]
+    body = _problem(client.post("/v1/compose", json={"local": motion_doc(130), "global": motion_doc(30)}), 422)
+    assert "130 frames" in body["detail"] and "limit of 128" in body["detail"]
+    settings = client.app.state.service.settings
+    settings.max_reconstruct_frames, limit = 100, settings.max_reconstruct_frames  # reconstruction has its own limit
+    try:
+        body = _problem(client.post("/v1/reconstruct", json={"motion": motion_doc(130)}), 422)
+    finally:
+        settings.max_reconstruct_frames = limit
+    assert "130 frames" in body["detail"] and "limit of 100" in body["detail"]
 
 
 def test_a_body_over_the_limit_is_413(client):

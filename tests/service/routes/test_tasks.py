@@ -32,6 +32,11 @@ def test_reconstruct_a_json_motion(client):
     assert _bvh(client, job["id"]).fps == 60
 
 
+def test_reconstruct_a_motion_longer_than_a_clip(client):
+    job = _run(client, "/v1/reconstruct", {"motion": motion_doc(200), "iterations": 1})
+    assert _bvh(client, job["id"]).num_frames == 200
+
+
 def test_reconstruct_a_bvh_upload_with_options_in_the_query(client):
     text = bvh.dumps(walker(32, seed=1))  # the raw skeleton with joint_Root: the data's adapter drops it
     job = _run(client, "/v1/reconstruct?iterations=1", text, headers={"content-type": "text/plain"})
