@@ -72,3 +72,14 @@ def tiny_checkpoint(tiny_dataset, tmp_path_factory):
     for kind in ("prior", "gmp"):
         train(Run(kind, tiny_dataset, out / kind, TINY, cfg, progress=False))
     return bundle_checkpoints(out / "prior" / "best.safetensors", out / "gmp" / "best.safetensors", out / "model.safetensors")
+
+
+@pytest.fixture(scope="session")
+def tiny_feature_ae(tiny_dataset, tmp_path_factory):
+    """A ``TINY_FEATURE_AE`` feature auto-encoder trained three epochs on ``tiny_dataset``: (path, summary)."""
+    from nemf_core.model.feature_ae import TINY_FEATURE_AE
+    from nemf_core.training.feature_ae import FeatureAETrainConfig, train_feature_ae
+
+    out = tmp_path_factory.mktemp("feature_ae") / "feature_ae.safetensors"
+    summary = train_feature_ae(tiny_dataset, out, TINY_FEATURE_AE, FeatureAETrainConfig(epochs=3, batch_size=8, lr=3e-3))
+    return out, summary

@@ -177,4 +177,6 @@ from nemf_core.cli.bench_service import service
 
 app.command("service")(service)
 
+from nemf_core.cli.bench_sample import sample  # noqa: E402
 
+app.command("sample")(sample)

@@ -102,3 +102,33 @@ def train_all(
     _run("prior", config, data, out / "prior", epochs, bf16, device, max_minutes, seed, threads, None, overrides)
     _run("gmp", config, data, out / "gmp", epochs, bf16, device, max_minutes, seed, threads, None, overrides)
     bundle(out / "prior" / "best.safetensors", out / "gmp" / "best.safetensors", out / "model.safetensors", half=False)
+
+
+@app.command("feature-ae")
+def feature_ae(
+    data: DataOpt = Path("cache/bandai"),
+    out: Annotated[Path, typer.Option(help="checkpoint to write (the best validation epoch)")] = Path("runs/feature_ae.safetensors"),
+    epochs: Annotated[int, typer.Option(min=1, help="training epochs")] = 80,
+    bf16: Annotated[bool, typer.Option("--bf16/--no-bf16", help="bfloat16 autocast")] = False,
+    batch_size: Annotated[int, typer.Option(min=1, help="clips per step")] = 32,
+    lr: Annotated[float, typer.Option(help="peak learning rate (cosine decay)")] = 1e-3,
+    max_minutes: MinutesOpt = None,
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    threads: ThreadsOpt = None,
+    half: Annotated[bool, typer.Option("--half/--full", help="store weights as float16")] = False,
+) -> None:
+    """Train the deterministic feature auto-encoder whose latents `nemf bench sample` uses for FID and diversity."""
+    import torch
+
+    from nemf_core.model.feature_ae import FeatureAEConfig
+    from nemf_core.training.feature_ae import FeatureAETrainConfig, train_feature_ae
+
+    if threads:
+        torch.set_num_threads(threads)
+    tcfg = FeatureAETrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, bf16=bf16, seed=seed, max_minutes=max_minutes)
+    with user_errors():
+        summary = train_feature_ae(data, out, FeatureAEConfig(), tcfg, half=half, log=typer.echo)
+    best = summary["best"]
+    typer.echo(json.dumps({"out": summary["out"], "parameters": summary["parameters"], "epochs_done": summary["epochs_done"],
+                           "minutes": round(summary["seconds"] / 60, 2), "best_epoch": best["epoch"],
+                           "val_total": best["val_total"], "val_local": best["val_local"], "val_global": best["val_global"]}))
