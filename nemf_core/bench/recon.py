@@ -28,15 +28,16 @@ def true_motion(model: NeMFModel, batch: dict[str, torch.Tensor]) -> tuple[torch
     return local_R, root
 
 
-def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Encoder means of the clips, refined by ``iterations`` of batched test-time optimization."""
+def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Encoder means of the clips, refined by ``iterations`` of batched test-time optimization (in
+    bfloat16 autocast with ``bf16``)."""
     with torch.no_grad():
         mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
     if iterations == 0:
         return mu_l, mu_g
     from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 
-    res = optimize_latents(model, Targets.full(*true_motion(model, batch)), mu_l, mu_g, TTOConfig(iterations=iterations))
+    res = optimize_latents(model, Targets.full(*true_motion(model, batch)), mu_l, mu_g, TTOConfig(iterations=iterations, bf16=bf16))
     return res.z_local, res.z_global
 
 
@@ -51,8 +52,9 @@ def mean_joint_speed(model: NeMFModel, z_l: torch.Tensor, z_g: torch.Tensor, sta
     return float(100 * (P[:, 1:] - P[:, :-1]).norm(dim=-1).mean() * fps)
 
 
-def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0) -> dict[str, torch.Tensor]:
-    """Per-clip errors (B,) of a reconstruction: encoder means, refined by ``iterations`` of TTO.
+def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False) -> dict[str, torch.Tensor]:
+    """Per-clip errors (B,) of a reconstruction: encoder means, refined by ``iterations`` of TTO (bf16
+    autocast with ``bf16``; the errors are measured in float32).
 
     rotation: mean geodesic (deg) of local rotations of non-root joints; position: mean distance (cm) of
     root-relative joint positions; orientation: root orientation geodesic (deg); translation: mean root
@@ -61,7 +63,7 @@ def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor], iter
     sk, prior = model.skeleton, model.prior
     parents = sk.parents
     offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
-    mu_l, mu_g = latents(model, batch, iterations)
+    mu_l, mu_g = latents(model, batch, iterations, bf16)
     with torch.no_grad():
         rot6, root6 = prior.decode(mu_l, mu_g)
     G_pred = sixd_to_matrix(rot6)
@@ -89,19 +91,23 @@ SUPER_SAMPLING_FPS = (30.0, 60.0, 120.0, 240.0)
 
 def benchmark_reconstruction(
     model: NeMFModel, dataset: DatasetFolder, split: str = "test", batch_size: int = 32, iterations: int = 0,
-    limit: int | None = None, smoothness: bool = False,
+    limit: int | None = None, smoothness: bool = False, bf16: bool = False,
 ) -> dict[str, float]:
-    """Mean of each error over the full clips of a split (the first ``limit``), and the clip count; with
-    ``smoothness``, the mean joint speed (cm/s) of the same latents decoded at 30/60/120/240 fps."""
+    """Mean of each error over the full clips of a split (the first ``limit``), the clip count and the
+    wall seconds it took; with ``smoothness``, the mean joint speed (cm/s) of the same latents decoded at
+    30/60/120/240 fps. ``bf16`` runs the TTO in bfloat16 autocast."""
+    import time
+
     if dataset.skeleton.names != model.skeleton.names:
         model.check_skeleton(dataset.skeleton)
     clips = load_clips(dataset, split)
     if limit:
         clips = {k: v[:limit] for k, v in clips.items()}
     per: dict[str, list[torch.Tensor]] = {}
+    began = time.perf_counter()
     speeds: dict[float, list[float]] = {f: [] for f in SUPER_SAMPLING_FPS}
     for batch in iterate_batches(clips, batch_size, drop_last=False):
-        for k, v in reconstruction_errors(model, batch, iterations).items():
+        for k, v in reconstruction_errors(model, batch, iterations, bf16).items():
             per.setdefault(k, []).append(v.detach())
         if smoothness:
             z_l, z_g = latents(model, batch, 0)
@@ -109,6 +115,7 @@ def benchmark_reconstruction(
                 speeds[f].append(mean_joint_speed(model, z_l, z_g, batch["root_positions"][:, 0], f))
     out = {k: float(torch.cat(v).mean()) for k, v in per.items()}
     out["clips"] = int(clips["local"].shape[0])
+    out["seconds"] = time.perf_counter() - began
     if smoothness:
         out.update({f"speed_cm_s_{int(f)}fps": sum(v) / len(v) for f, v in speeds.items()})
     return out

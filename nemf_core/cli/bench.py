@@ -46,28 +46,42 @@ def recon(
     iterations: Annotated[str, typer.Option(help="comma-separated TTO iteration counts, one row each (0: encoder only)")] = "0",
     limit: Annotated[int | None, typer.Option(help="only the first N clips of the split")] = None,
     smoothness: Annotated[bool, typer.Option(help="also the mean joint speed at 30/60/120/240 fps")] = False,
+    precisions: Annotated[str, typer.Option(help="comma-separated TTO precisions, rows for each: fp32 and/or bf16 (autocast)")] = "fp32",
+    threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
 ) -> None:
     """Reconstruction errors on a split's 128-frame clips (BENCHMARKS.md section 3), encoder only or with TTO."""
+    import torch
+
     from nemf_core.bench.recon import SUPER_SAMPLING_FPS, benchmark_reconstruction
     from nemf_core.checkpoint import load_checkpoint
     from nemf_core.data.dataset import DatasetFolder
 
+    if threads:
+        torch.set_num_threads(threads)
+    precision_list = [p.strip() for p in precisions.split(",") if p.strip()]
+    bad = [p for p in precision_list if p not in ("fp32", "bf16")]
+    if bad or not precision_list:
+        raise typer.BadParameter(f"precisions are fp32 and/or bf16, got {precisions!r}", param_hint="--precisions")
     model = load_checkpoint(checkpoint, parts=("prior", "gmp"))
     ds = DatasetFolder(data)
     rows = []
     for k, n in enumerate(int(x) for x in iterations.split(",")):
-        rows.append((n, benchmark_reconstruction(model, ds, split, iterations=n, limit=limit, smoothness=smoothness and k == 0)))
+        for p in precision_list if n > 0 else precision_list[:1]:
+            res = benchmark_reconstruction(model, ds, split, iterations=n, limit=limit, smoothness=smoothness and k == 0, bf16=p == "bf16")
+            rows.append((n, p if n > 0 else "-", res))
     if as_json:
-        typer.echo(json.dumps({str(n): r for n, r in rows}) if len(rows) > 1 else json.dumps(rows[0][1]))
+        typer.echo(json.dumps([{"iterations": n, "precision": p, **r} for n, p, r in rows]))
         return
-    typer.echo(f"reconstruction, {rows[0][1]['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps")
-    typer.echo("| TTO iterations | rotation (deg) | position (cm) | root orientation (deg) | translation (cm) |")
-    typer.echo("|---|---|---|---|---|")
-    for n, res in rows:
-        typer.echo(f"| {n} | {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} | {res.get('translation_cm', float('nan')):.2f} |")
+    typer.echo(f"reconstruction, {rows[0][2]['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps, "
+               f"batches of 32, {torch.get_num_threads()} threads")
+    typer.echo("| TTO iterations | TTO precision | rotation (deg) | position (cm) | root orientation (deg) | translation (cm) | seconds |")
+    typer.echo("|---|---|---|---|---|---|---|")
+    for n, p, res in rows:
+        typer.echo(f"| {n} | {p} | {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} "
+                   f"| {res.get('translation_cm', float('nan')):.2f} | {res['seconds']:.1f} |")
     if smoothness:
-        first = rows[0][1]
+        first = rows[0][2]
         typer.echo("| decoded at (fps) | " + " | ".join(f"{int(f)}" for f in SUPER_SAMPLING_FPS) + " |")
         typer.echo("|---" * (len(SUPER_SAMPLING_FPS) + 1) + "|")
         typer.echo("| mean joint speed (cm/s) | " + " | ".join(f"{first[f'speed_cm_s_{int(f)}fps']:.1f}" for f in SUPER_SAMPLING_FPS) + " |")

@@ -86,13 +86,19 @@ def test_train_all_bundles_a_usable_checkpoint_and_bench_recon_reads_it(tiny_dat
     result = runner.invoke(app, ["train", "all", "--config", "tiny", "--data", str(tiny_dataset), "--out", str(tmp_path), "--epochs", "1"])
     assert result.exit_code == 0, result.output
     ckpt = tmp_path / "model.safetensors"
-    result = runner.invoke(app, ["bench", "recon", "--data", str(tiny_dataset), "--checkpoint", str(ckpt), "--split", "val", "--json"])
+    args = ["bench", "recon", "--data", str(tiny_dataset), "--checkpoint", str(ckpt), "--split", "val", "--iterations", "0,2",
+            "--precisions", "fp32,bf16", "--json"]
+    result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     import json
 
-    res = json.loads(result.output.strip().splitlines()[-1])
-    assert res["clips"] == 1
-    assert all(np.isfinite(res[k]) and res[k] > 0 for k in ("rotation_deg", "position_cm", "orientation_deg", "translation_cm"))
+    rows = json.loads(result.output.strip().splitlines()[-1])
+    assert [(r["iterations"], r["precision"]) for r in rows] == [(0, "-"), (2, "fp32"), (2, "bf16")]
+    for res in rows:
+        assert res["clips"] == 1 and res["seconds"] > 0
+        assert all(np.isfinite(res[k]) and res[k] > 0 for k in ("rotation_deg", "position_cm", "orientation_deg", "translation_cm"))
+    result = runner.invoke(app, [*args[:-3], "--precisions", "fp16"])
+    assert result.exit_code != 0 and "fp32 and/or bf16" in result.output
 
 
 def test_a_half_precision_bundle_is_half_the_size_and_computes_nearly_the_same(tiny_dataset, tmp_path):
