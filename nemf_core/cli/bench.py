@@ -93,8 +93,12 @@ def speed(
     configs: Annotated[str, typer.Option(help="comma-separated: the checkpoint's own ('default') and/or 'paper'")] = "default,paper",
     iterations: Annotated[int, typer.Option(min=1, help="timed iterations per case (after one warm-up)")] = 10,
     threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
+    inbetween_frames: Annotated[int | None, typer.Option(min=2, help="also time whole 600-iteration in-betweenings of a window this long (LAFAN1: 41)")] = None,
+    repeats: Annotated[int, typer.Option(min=1, help="in-betweening runs per precision (median)")] = 3,
+    inbetween_iterations: Annotated[int, typer.Option(min=1, help="TTO iterations of each timed in-betweening")] = 600,
 ) -> None:
-    """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP."""
+    """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP;
+    with --inbetween-frames, wall seconds of a default in-betweening of that window."""
     import torch
 
     from nemf_core.bench.tto_speed import model_with_config, seconds_per_iteration
@@ -113,6 +117,15 @@ def speed(
             a, b = (seconds_per_iteration(model, with_gmp, bf16, iterations) for bf16 in (False, True))
             part = "decoder + GMP" if with_gmp else "decoder"
             typer.echo(f"| {name} | {part} | {a:.4f} | {b:.4f} | x{a / b:.2f} | {600 * a:.0f} / {600 * b:.0f} |")
+    if inbetween_frames:
+        from nemf_core.bench.tto_speed import inbetween_seconds
+
+        r = inbetween_seconds(base, inbetween_frames, iterations=inbetween_iterations, bf16=True, repeats=repeats)
+        typer.echo(f"\nin-betweening one {inbetween_frames}-frame window (10 context frames and the last keyed), {inbetween_iterations} iterations, "
+                   f"median of {repeats}, {torch.get_num_threads()} threads")
+        typer.echo("| fp32 (s) | bf16 (s) | bf16 speed-up | bf16 vs fp32 root (cm) |")
+        typer.echo("|---|---|---|---|")
+        typer.echo(f"| {r['fp32_s']:.2f} | {r['bf16_s']:.2f} | x{r['fp32_s'] / r['bf16_s']:.2f} | {100 * r['bf16_vs_fp32_root_m']:.2f} |")
 
 
 

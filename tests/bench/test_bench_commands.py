@@ -15,6 +15,16 @@ def test_speed_prints_seconds_per_iteration_for_each_precision_and_part(tiny_che
     assert all(re.search(r"\| x\d+\.\d\d \|", row) for row in rows)
 
 
+def test_speed_times_whole_in_betweenings_in_both_precisions(tiny_checkpoint):
+    args = ["bench", "speed", "--checkpoint", str(tiny_checkpoint), "--configs", "default", "--iterations", "1",
+            "--inbetween-frames", "41", "--repeats", "1", "--inbetween-iterations", "2"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "in-betweening one 41-frame window" in r.output and "2 iterations" in r.output
+    row = r.output.strip().splitlines()[-1].strip("|").split("|")
+    assert float(row[0]) > 0 and float(row[1]) > 0 and row[2].strip().startswith("x")
+
+
 def test_train_speed_prints_clips_per_second(tiny_dataset):
     r = runner.invoke(app, ["bench", "train-speed", "--data", str(tiny_dataset), "--configs", "tiny", "--steps", "1"])
     assert r.exit_code == 0, r.output
