@@ -49,6 +49,15 @@ class Settings(BaseSettings):
             data = {**data, "cors_origins": [o.strip() for o in data["cors_origins"].split(",") if o.strip()]}
         return data
 
+    @field_validator("cors_origins")
+    @classmethod
+    def _explicit_origins(cls, origins: list[str]) -> list[str]:
+        for origin in origins:
+            scheme, sep, rest = origin.partition("://")
+            if origin == "*" or not sep or scheme not in ("http", "https") or not rest or "/" in rest or "*" in rest:
+                raise ValueError(f"CORS origins are explicit origins such as https://tool.example.com:8080, got {origin!r}")
+        return origins
+
     @field_validator("log_level", mode="before")
     @classmethod
     def _upper_level(cls, value):

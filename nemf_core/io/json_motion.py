@@ -27,12 +27,23 @@ import torch
 
 from nemf_core.errors import MotionFormatError
 from nemf_core.motion import Motion
-from nemf_core.rotations import euler_to_matrix, matrix_to_quat, matrix_to_sixd, quat_to_matrix, sixd_to_matrix
+from nemf_core.rotations import (
+    euler_to_matrix,
+    matrix_to_quat,
+    matrix_to_sixd,
+    quat_to_matrix,
+    sixd_to_matrix,
+)
 from nemf_core.rotations.euler import VALID_ORDERS
 from nemf_core.skeleton import Skeleton, unit_factor
 
 ROTATION_FORMATS = {"quat_wxyz": (4,), "quat_xyzw": (4,), "matrix": (3, 3), "6d": (6,), "euler": (3,)}
 QUAT_NORM_TOLERANCE = 1e-3
+MAX_ABS_VALUE = 1e7
+"""Largest magnitude of any number in a motion (10 km in millimetres): beyond it a value is a mistake,
+and its square would overflow float32 in the networks."""
+FPS_RANGE = (0.5, 1000.0)
+"""Frame rates a motion document may give, inclusive."""
 
 
 def _error(msg: str, field: str | None = None) -> MotionFormatError:
@@ -54,7 +65,20 @@ def numeric_array(value, shape: tuple, field: str) -> np.ndarray:
     if not np.isfinite(arr).all():
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise _error("must be finite (no NaN or Infinity)", field + "".join(f"[{i}]" for i in bad))
+    if arr.size and np.abs(arr).max() > MAX_ABS_VALUE:
+        bad = tuple(int(i) for i in np.argwhere(np.abs(arr) > MAX_ABS_VALUE)[0])
+        raise _error(f"must be at most {MAX_ABS_VALUE:g} in magnitude", field + "".join(f"[{i}]" for i in bad))
     return arr
+
+
+def frame_rate(value, field: str = "fps") -> float:
+    """A frame rate from a document: a number within ``FPS_RANGE``, or an error naming the field."""
+    lo, hi = FPS_RANGE
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise _error(f"must be a positive number, got {value!r}", field)
+    if not lo <= value <= hi:
+        raise _error(f"must be between {lo:g} and {hi:g} frames per second, got {value:.6g}", field)
+    return float(value)
 
 
 def text_option(doc: dict, key: str, default: str) -> str:
@@ -191,9 +215,7 @@ def from_dict(doc: dict, skeleton: Skeleton | None = None) -> Motion:
     for key in ("fps", "joints", "root_positions", "rotations"):
         if key not in doc:
             raise _error("is required", key)
-    fps = doc["fps"]
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
-        raise _error(f"must be a positive number, got {fps!r}", "fps")
+    fps = frame_rate(doc["fps"])
     names = doc["joints"]
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
         raise _error("must be a non-empty list of joint names", "joints")

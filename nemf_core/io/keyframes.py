@@ -14,7 +14,6 @@ and inside ``[0, length)``. ``rotation_format`` may be any of the JSON motion fo
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from nemf_core.errors import MotionFormatError
 from nemf_core.io.json_motion import (
     ROTATION_FORMATS,
     euler_options,
+    frame_rate,
     numeric_array,
     rotations_to_quat,
     text_option,
@@ -54,13 +54,6 @@ def _err(msg: str, field: str) -> MotionFormatError:
     return MotionFormatError(msg, field=field)
 
 
-def _positive_number(doc: dict, key: str) -> float:
-    v = doc.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise _err(f"must be a positive number, got {v!r}", key)
-    return float(v)
-
-
 def from_dict(
     doc: dict, skeleton: Skeleton, max_length: int | None = None, max_keyframes: int | None = None, fps: float | None = None
 ) -> Keyframes:
@@ -68,7 +61,7 @@ def from_dict(
     errors name the field."""
     if not isinstance(doc, dict):
         raise _err("a keyframe document must be an object", "$")
-    doc_fps = _positive_number(doc, "fps")
+    doc_fps = frame_rate(doc.get("fps"))
     if fps is not None and abs(doc_fps - fps) > 1e-6 * fps:
         raise _err(f"keyframes at {doc_fps:g} fps; this model works at {fps:g} fps", "fps")
     fps = doc_fps

@@ -63,6 +63,26 @@ def test_non_finite_numbers_in_a_motion_are_422_naming_their_line(client, token)
     assert body["errors"][0]["line"] == text[:first].count("\n") + 1
 
 
+@pytest.mark.parametrize("value", [1e300, -1e8])
+def test_enormous_finite_positions_are_422_naming_the_element(client, value):
+    doc = motion_doc(10)
+    doc["root_positions"][3][0] = value
+    body = problem(client.post("/v1/reconstruct", json={"motion": doc}), 422)
+    assert fields(body) == ["motion.root_positions[3][0]"] and "1e+07 in magnitude" in body["detail"]
+    kf = keyframe_doc()
+    kf["keyframes"][1]["root_position"][2] = value
+    body = problem(client.post("/v1/inbetween", json={"keyframes": kf}), 422)
+    assert fields(body) == ["keyframes.keyframes[1].root_position[2]"]
+
+
+@pytest.mark.parametrize("fps", [1e-300, 0.1, 5000])
+def test_frame_rates_out_of_range_are_422_with_a_short_message(client, fps):
+    body = problem(client.post("/v1/reconstruct", json={"motion": motion_doc(10) | {"fps": fps}}), 422)
+    assert fields(body) == ["motion.fps"] and "between 0.5 and 1000" in body["detail"] and len(body["detail"]) < 200
+    body = problem(client.post("/v1/inbetween", json={"keyframes": keyframe_doc() | {"fps": fps}}), 422)
+    assert fields(body) == ["keyframes.fps"]
+
+
 # --- shapes and sizes --------------------------------------------------------------------------------
 
 

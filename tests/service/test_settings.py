@@ -34,10 +34,11 @@ def test_serve_binds_nemf_host_and_port_unless_options_are_given(monkeypatch, tm
     from nemf_core.cli.serve import serve
 
     calls = []
-    monkeypatch.setattr(uvicorn, "run", lambda app, **kw: calls.append(kw))
+    monkeypatch.setattr(uvicorn.Server, "run", lambda self, *a, **kw: calls.append({"host": self.config.host, "port": self.config.port}))
     monkeypatch.setenv("NEMF_HOST", "0.0.0.0")
     monkeypatch.setenv("NEMF_PORT", "9123")
     monkeypatch.setenv("NEMF_DATABASE", str(tmp_path / "jobs.sqlite3"))
+    monkeypatch.setattr("signal.signal", lambda *a: None)  # serve's SIGTERM handler stays out of the test process
     serve()
     serve(host="127.0.0.2", port=9124)
     assert [(c["host"], c["port"]) for c in calls] == [("0.0.0.0", 9123), ("127.0.0.2", 9124)]
@@ -48,3 +49,10 @@ def test_the_log_level_is_read_case_insensitively_and_checked(monkeypatch):
     assert Settings().log_level == "WARNING"
     with pytest.raises(pydantic.ValidationError):
         Settings(log_level="loud")
+
+
+@pytest.mark.parametrize("origin", ["*", "https://*.example.com", "example.com", "ftp://a.test", "https://a.test/path"])
+def test_cors_origins_must_be_explicit(origin):
+    with pytest.raises(pydantic.ValidationError, match="explicit origins"):
+        Settings(cors_origins=[origin])
+    assert Settings(cors_origins=["https://tool.example.com:8080"]).cors_origins == ["https://tool.example.com:8080"]
