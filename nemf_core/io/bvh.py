@@ -199,6 +199,8 @@ def _parse_motion_block(lines: list[str], start: int, num_channels: int) -> tupl
         frame_time = float("nan")
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise BVHError(f"Frame Time must be a positive number of seconds, got {value!r}", line=i)
+    if not 1 / 1000 <= frame_time <= 2:  # 0.5 to 1000 frames per second, as JSON motions
+        raise BVHError(f"Frame Time must be between 0.001 and 2 seconds (0.5 to 1000 fps), got {value!r}", line=i)
     rows: list[list[str]] = []
     for k in range(i, len(lines)):
         tokens = lines[k].split()

@@ -356,6 +356,8 @@ def test_bvherror_is_a_motionformaterror_and_a_valueerror():
         (dict(replace={18: "Frame Time: -0.03"}), 18, "Frame Time must be a positive"),
         (dict(replace={18: "Frame Time: fast"}), 18, "Frame Time must be a positive"),
         (dict(replace={18: "Frame Time: nan"}), 18, "Frame Time must be a positive"),
+        (dict(replace={18: "Frame Time: 1e-300"}), 18, "between 0.001 and 2 seconds"),
+        (dict(replace={18: "Frame Time: 10"}), 18, "between 0.001 and 2 seconds"),
         (dict(replace={18: "FrameTime 0.03"}), 18, "Frame Time"),
         (dict(replace={20: "1 2 3 10 20 30 40 50"}), 20, "8 values"),          # too few values
         (dict(replace={19: "0 0 0 0 0 0 0 0 0 0"}), 19, "10 values"),          # too many values
