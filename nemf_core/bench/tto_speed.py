@@ -61,22 +61,23 @@ def seconds_per_iteration(model: NeMFModel, with_gmp: bool, bf16: bool, iteratio
 
 
 def inbetween_seconds(model: NeMFModel, frames: int = 41, context: int = 10, iterations: int = 600, bf16: bool = False,
-                      repeats: int = 3, seed: int = 0) -> dict[str, float]:
-    """Wall seconds of whole in-betweening calls (``inbetween_tensors``, batch 1) of a ``frames``-frame
-    window of a sampled motion keyed LAFAN1-style: full poses on the first ``context`` frames and the
-    last. Runs fp32 and, with ``bf16``, bfloat16 autocast, alternating, ``repeats`` times each; returns
-    the medians (``fp32_s``, ``bf16_s``) and the L2P (m) of the bf16 result against the fp32 one."""
+                      repeats: int = 3, seed: int = 0, batch: int = 1) -> dict[str, float]:
+    """Wall seconds of whole in-betweening calls (``inbetween_tensors``) of ``batch`` windows of
+    ``frames`` frames, sampled motions keyed LAFAN1-style: full poses on the first ``context`` frames
+    and the last, optimized together. Runs fp32 and, with ``bf16``, bfloat16 autocast, alternating,
+    ``repeats`` times each; returns the medians (``fp32_s``, ``bf16_s``) and the mean root distance (m)
+    of the bf16 result from the fp32 one."""
     from nemf_core.rotations import matrix_to_quat
     from nemf_core.tasks.inbetween import inbetween_tensors
 
-    z_l, z_g = sample_latents(model, 1, seed=seed)
+    z_l, z_g = sample_latents(model, batch, seed=seed)
     with torch.no_grad():
         R, root = decode_tensors(model, z_l, z_g, frames=frames)
     quats, root = matrix_to_quat(R).double(), root.double()
-    observed = torch.zeros(1, frames, dtype=torch.bool)
+    observed = torch.zeros(batch, frames, dtype=torch.bool)
     observed[:, :context] = True
     observed[:, -1] = True
-    rot_mask = observed[:, :, None].expand(1, frames, model.skeleton.num_joints)
+    rot_mask = observed[:, :, None].expand(batch, frames, model.skeleton.num_joints)
     root_mask = observed
     precisions = (False, True) if bf16 else (False,)
     times: dict[bool, list[float]] = {p: [] for p in precisions}
@@ -86,7 +87,7 @@ def inbetween_seconds(model: NeMFModel, frames: int = 41, context: int = 10, ite
             t0 = time.perf_counter()
             results[p] = inbetween_tensors(model, quats, root, rot_mask, root_mask, TTOConfig(iterations=iterations, bf16=p))
             times[p].append(time.perf_counter() - t0)
-    out = {"frames": frames, "iterations": iterations, "fp32_s": statistics.median(times[False])}
+    out = {"frames": frames, "iterations": iterations, "batch": batch, "fp32_s": statistics.median(times[False])}
     if bf16:
         out["bf16_s"] = statistics.median(times[True])
         out["bf16_vs_fp32_root_m"] = float((results[True][1] - results[False][1]).norm(dim=-1).mean())

@@ -96,6 +96,7 @@ def speed(
     inbetween_frames: Annotated[int | None, typer.Option(min=2, help="also time whole 600-iteration in-betweenings of a window this long (LAFAN1: 41)")] = None,
     repeats: Annotated[int, typer.Option(min=1, help="in-betweening runs per precision (median)")] = 3,
     inbetween_iterations: Annotated[int, typer.Option(min=1, help="TTO iterations of each timed in-betweening")] = 600,
+    inbetween_batches: Annotated[str, typer.Option(help="comma-separated numbers of windows optimized together, a row each")] = "1",
 ) -> None:
     """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP;
     with --inbetween-frames, wall seconds of a default in-betweening of that window."""
@@ -120,13 +121,15 @@ def speed(
     if inbetween_frames:
         from nemf_core.bench.tto_speed import inbetween_seconds
 
-        r = inbetween_seconds(base, inbetween_frames, iterations=inbetween_iterations, bf16=True, repeats=repeats)
-        typer.echo(f"\nin-betweening one {inbetween_frames}-frame window (10 context frames and the last keyed), {inbetween_iterations} iterations, "
+        batches = [int(b) for b in inbetween_batches.split(",") if b.strip()]
+        typer.echo(f"\nin-betweening {inbetween_frames}-frame windows (10 context frames and the last keyed), {inbetween_iterations} iterations, "
                    f"median of {repeats}, {torch.get_num_threads()} threads")
-        typer.echo("| fp32 (s) | bf16 (s) | bf16 speed-up | bf16 vs fp32 root (cm) |")
-        typer.echo("|---|---|---|---|")
-        typer.echo(f"| {r['fp32_s']:.2f} | {r['bf16_s']:.2f} | x{r['fp32_s'] / r['bf16_s']:.2f} | {100 * r['bf16_vs_fp32_root_m']:.2f} |")
-
+        typer.echo("| windows together | fp32 (s) | bf16 (s) | bf16 speed-up | fp32 s per window | bf16 vs fp32 root (cm) |")
+        typer.echo("|---|---|---|---|---|---|")
+        for b in batches:
+            r = inbetween_seconds(base, inbetween_frames, iterations=inbetween_iterations, bf16=True, repeats=repeats, batch=b)
+            typer.echo(f"| {b} | {r['fp32_s']:.2f} | {r['bf16_s']:.2f} | x{r['fp32_s'] / r['bf16_s']:.2f} | {r['fp32_s'] / b:.2f} "
+                       f"| {100 * r['bf16_vs_fp32_root_m']:.2f} |")
 
 
 def _ints(text: str) -> list[int]:

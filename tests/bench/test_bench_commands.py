@@ -17,12 +17,14 @@ def test_speed_prints_seconds_per_iteration_for_each_precision_and_part(tiny_che
 
 def test_speed_times_whole_in_betweenings_in_both_precisions(tiny_checkpoint):
     args = ["bench", "speed", "--checkpoint", str(tiny_checkpoint), "--configs", "default", "--iterations", "1",
-            "--inbetween-frames", "41", "--repeats", "1", "--inbetween-iterations", "2"]
+            "--inbetween-frames", "41", "--repeats", "1", "--inbetween-iterations", "2", "--inbetween-batches", "1,3"]
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
-    assert "in-betweening one 41-frame window" in r.output and "2 iterations" in r.output
-    row = r.output.strip().splitlines()[-1].strip("|").split("|")
-    assert float(row[0]) > 0 and float(row[1]) > 0 and row[2].strip().startswith("x")
+    assert "in-betweening 41-frame windows" in r.output and "2 iterations" in r.output
+    rows = [line.strip("|").split("|") for line in r.output.strip().splitlines()[-2:]]
+    assert [int(row[0]) for row in rows] == [1, 3]
+    for row in rows:
+        assert float(row[1]) > 0 and float(row[2]) > 0 and row[3].strip().startswith("x")
 
 
 def test_train_speed_prints_clips_per_second(tiny_dataset):
