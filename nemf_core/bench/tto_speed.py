@@ -94,4 +94,45 @@ def inbetween_seconds(model: NeMFModel, frames: int = 41, context: int = 10, ite
     return out
 
 
-__all__ = ["inbetween_seconds", "model_with_config", "seconds_per_iteration"]
+def part_seconds(model: NeMFModel, frames: int = 41, iterations: int = 20) -> dict[str, float]:
+    """Median milliseconds of the forward and backward pass of each part of one TTO iteration at batch
+    1 and ``frames`` frames: ``field`` (the motion field's 6D outputs), ``rotations`` (field and 6D to
+    local rotation matrices), ``kinematics`` (pelvis-frame FK), ``features`` (the GMP's input features,
+    FK included) and ``gmp`` (the global motion predictor on fixed features)."""
+    from nemf_core.features import local_features, pelvis_frame_kinematics
+    from nemf_core.model.field import clip_times
+    from nemf_core.synthesis import _local_rotations
+
+    z_l, z_g = (z.requires_grad_(True) for z in sample_latents(model, 1, seed=0))
+    t = clip_times(frames, model.clip_length)
+    offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
+    parents = model.skeleton.parents
+    with torch.no_grad():
+        R = _local_rotations(model, z_l, z_g, t)
+        feats = local_features(R, offsets, parents, model.fps)
+    R, feats = R.requires_grad_(True), feats.requires_grad_(True)
+
+    def field():
+        rot6, root6 = model.prior.decode(z_l, z_g, t)
+        return rot6.sum() + root6.sum()
+
+    parts = {
+        "field": field,
+        "rotations": lambda: _local_rotations(model, z_l, z_g, t).sum(),
+        "kinematics": lambda: sum(x.sum() for x in pelvis_frame_kinematics(R, offsets, parents)),
+        "features": lambda: local_features(R, offsets, parents, model.fps).sum(),
+        "gmp": lambda: model.gmp(feats)["velocity"].sum(),
+    }
+    out = {}
+    for name, part in parts.items():
+        times = []
+        for i in range(iterations + 2):
+            t0 = time.perf_counter()
+            part().backward()
+            if i >= 2:
+                times.append(time.perf_counter() - t0)
+        out[name] = 1000 * statistics.median(times)
+    return out
+
+
+__all__ = ["inbetween_seconds", "model_with_config", "part_seconds", "seconds_per_iteration"]

@@ -97,9 +97,10 @@ def speed(
     repeats: Annotated[int, typer.Option(min=1, help="in-betweening runs per precision (median)")] = 3,
     inbetween_iterations: Annotated[int, typer.Option(min=1, help="TTO iterations of each timed in-betweening")] = 600,
     inbetween_batches: Annotated[str, typer.Option(help="comma-separated numbers of windows optimized together, a row each")] = "1",
+    parts_frames: Annotated[int | None, typer.Option(min=2, help="also time each part of an iteration (forward and backward) at this many frames")] = None,
 ) -> None:
     """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP;
-    with --inbetween-frames, wall seconds of a default in-betweening of that window."""
+    with --inbetween-frames, wall seconds of a default in-betweening of that window; with --parts-frames, each part's share."""
     import torch
 
     from nemf_core.bench.tto_speed import model_with_config, seconds_per_iteration
@@ -118,6 +119,14 @@ def speed(
             a, b = (seconds_per_iteration(model, with_gmp, bf16, iterations) for bf16 in (False, True))
             part = "decoder + GMP" if with_gmp else "decoder"
             typer.echo(f"| {name} | {part} | {a:.4f} | {b:.4f} | x{a / b:.2f} | {600 * a:.0f} / {600 * b:.0f} |")
+    if parts_frames:
+        from nemf_core.bench.tto_speed import part_seconds
+
+        parts = part_seconds(base, parts_frames)
+        typer.echo(f"\nparts of one TTO iteration (forward and backward), batch 1, {parts_frames} frames, ms, median of 20")
+        typer.echo("| " + " | ".join(parts) + " |")
+        typer.echo("|---" * len(parts) + "|")
+        typer.echo("| " + " | ".join(f"{v:.1f}" for v in parts.values()) + " |")
     if inbetween_frames:
         from nemf_core.bench.tto_speed import inbetween_seconds
 

@@ -27,6 +27,15 @@ def test_speed_times_whole_in_betweenings_in_both_precisions(tiny_checkpoint):
         assert float(row[1]) > 0 and float(row[2]) > 0 and row[3].strip().startswith("x")
 
 
+def test_speed_times_the_parts_of_an_iteration(tiny_checkpoint):
+    args = ["bench", "speed", "--checkpoint", str(tiny_checkpoint), "--configs", "default", "--iterations", "1", "--parts-frames", "41"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    head, _, values = r.output.strip().splitlines()[-3:]
+    assert [h.strip() for h in head.strip("|").split("|")] == ["field", "rotations", "kinematics", "features", "gmp"]
+    assert all(float(v) > 0 for v in values.strip("|").split("|"))
+
+
 def test_train_speed_prints_clips_per_second(tiny_dataset):
     r = runner.invoke(app, ["bench", "train-speed", "--data", str(tiny_dataset), "--configs", "tiny", "--steps", "1"])
     assert r.exit_code == 0, r.output
