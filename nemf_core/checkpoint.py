@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
@@ -110,6 +111,12 @@ def save_checkpoint(path: str | Path, metadata: dict, prior: NeMFPrior | None = 
             for k, v in module.state_dict().items():
                 tensors[f"{name}.{k}"] = v.detach().to("cpu").contiguous().clone()
     meta = {**metadata, "format": FORMAT, "version": VERSION, "parts": [p for p, m in (("prior", prior), ("gmp", gmp)) if m is not None]}
+    return write_safetensors(path, tensors, meta)
+
+
+def write_safetensors(path: str | Path, tensors: dict[str, torch.Tensor], meta: dict) -> Path:
+    """Write tensors with ``meta`` as the header's ``nemf`` JSON, atomically (a temporary file renamed
+    over ``path``), creating the folder."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")

@@ -9,14 +9,20 @@ of a NeMF model refuses this file (it has no prior or GMP part). The bundled one
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 
-from nemf_core.checkpoint import FORMAT, VERSION, CheckpointError, check_skeleton, read_metadata
+from nemf_core.checkpoint import (
+    FORMAT,
+    VERSION,
+    CheckpointError,
+    check_skeleton,
+    read_metadata,
+    write_safetensors,
+)
 from nemf_core.model.feature_ae import FeatureAEConfig, FeatureAutoEncoder
 from nemf_core.model.normalizer import Normalizer
 from nemf_core.skeleton import Skeleton
@@ -67,12 +73,7 @@ def save_feature_ae(path: str | Path, network: FeatureAutoEncoder, metadata: dic
             v = v.half()
         tensors[f"{PART}.{k}"] = v.contiguous().clone()
     meta = {**metadata, "format": FORMAT, "version": VERSION, "parts": [PART], "weights_dtype": "float16" if half else "float32"}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    save_file(tensors, str(tmp), metadata={"nemf": json.dumps(meta)})
-    tmp.replace(path)
-    return path
+    return write_safetensors(path, tensors, meta)
 
 
 def load_feature_ae(path: str | Path | None = None) -> FeatureAE:
