@@ -48,6 +48,13 @@ def drop_root(motion: Motion) -> Motion:
     return Motion(skeleton, rotations, root_positions, motion.fps, translations)
 
 
+def resampled_frames(num_frames: int, src_fps: float, fps: float) -> int:
+    """How many frames ``resample`` gives a motion of ``num_frames`` at ``src_fps`` sampled at ``fps``."""
+    if abs(fps - src_fps) < 1e-9 * fps or num_frames < 2:
+        return num_frames
+    return int(np.floor((num_frames - 1) / src_fps * fps + 1e-6)) + 1
+
+
 def resample(motion: Motion, fps: float) -> Motion:
     """The motion sampled at ``fps``: SLERP of rotations, linear root positions, frames at k / fps.
 
@@ -55,8 +62,7 @@ def resample(motion: Motion, fps: float) -> Motion:
     """
     if abs(fps - motion.fps) < 1e-9 * fps or motion.num_frames < 2:
         return motion.replace(fps=fps) if motion.num_frames < 2 else motion
-    span = (motion.num_frames - 1) / motion.fps
-    n = int(np.floor(span * fps + 1e-6)) + 1
+    n = resampled_frames(motion.num_frames, motion.fps, fps)
     src = np.arange(n) * (motion.fps / fps)
     i0 = np.minimum(np.floor(src).astype(int), motion.num_frames - 2)
     w = src - i0

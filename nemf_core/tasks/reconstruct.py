@@ -10,7 +10,7 @@ import torch
 from nemf_core.checkpoint import NeMFModel
 from nemf_core.features import motion_from_tensors
 from nemf_core.motion import Motion
-from nemf_core.motion_ops import resample
+from nemf_core.motion_ops import resample, resampled_frames
 from nemf_core.rotations import quat_slerp
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ProgressCallback
@@ -147,8 +147,7 @@ def reconstruct(
     covers the same time span at ``fps`` (default: the model's), in the input's units, on the model's
     skeleton.
     """
-    frames = resample(motion, model.fps).num_frames if motion.fps != model.fps else motion.num_frames
-    if frames > model.clip_length:
+    if resampled_frames(motion.num_frames, motion.fps, model.fps) > model.clip_length:
         return reconstruct_windows(model, motion, iterations, fps, config, callback, should_stop)
     fit = fit_latents(model, motion, iterations, config, callback, should_stop)
     return render(model, fit.z_local, fit.z_global, fit, fps)
