@@ -76,10 +76,16 @@ def pelvis_frame_kinematics(
 def local_features(local_rotmats: torch.Tensor, offsets: torch.Tensor, parents: tuple[int, ...], fps: float) -> torch.Tensor:
     """(..., T, J, 15) pelvis-frame features from local rotations (..., T, J, 3, 3) and offsets (J, 3) in m."""
     G, P = pelvis_frame_kinematics(local_rotmats, offsets, parents)
-    vel = time_derivative(P, fps, dim=-3)
+    return features_from_kinematics(local_rotmats, G, P, fps)
+
+
+def features_from_kinematics(local_rotmats: torch.Tensor, global_rotmats: torch.Tensor, positions: torch.Tensor, fps: float) -> torch.Tensor:
+    """The local features (..., T, J, 15) of ``local_features`` from motion whose pelvis-frame global
+    rotations (..., T, J, 3, 3) and positions (..., T, J, 3) are already known: [P, dP/dt, 6D(G), omega]."""
+    vel = time_derivative(positions, fps, dim=-3)
     omega = angular_velocity(local_rotmats, fps, dim=local_rotmats.ndim - 4)
     omega = torch.cat([torch.zeros_like(omega[..., :1, :]), omega[..., 1:, :]], dim=-2)
-    return torch.cat([P, vel, matrix_to_sixd(G), omega], dim=-1)
+    return torch.cat([positions, vel, matrix_to_sixd(global_rotmats), omega], dim=-1)
 
 
 def forward_difference(x: torch.Tensor, fps: float, dim: int) -> torch.Tensor:
@@ -171,6 +177,21 @@ def integrate_root_velocity(
     return torch.cat([path[..., :up], height, path[..., up + 1 :]], dim=-1)
 
 
+def rotations_from_outputs(
+    global_rot6d: torch.Tensor, root_orientation6d: torch.Tensor, parents: tuple[int, ...]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Decoder rotation outputs to (local rotmats (..., T, J, 3, 3), pelvis-frame global rotmats
+    (..., T, J, 3, 3)), differentiably. The local root entry is the world root orientation; the global
+    root entry is the identity (the pelvis frame), so the second tensor is what
+    ``pelvis_frame_kinematics`` of the first returns."""
+    G = sixd_to_matrix(global_rot6d)
+    eye = torch.eye(3, dtype=G.dtype, device=G.device).expand_as(G[..., :1, :, :])
+    G = torch.cat([eye, G[..., 1:, :, :]], dim=-3)
+    local = local_rotations_from_global(G, parents)
+    local = torch.cat([sixd_to_matrix(root_orientation6d)[..., None, :, :], local[..., 1:, :, :]], dim=-3)
+    return local, G
+
+
 def motion_tensors_from_outputs(
     global_rot6d: torch.Tensor, root_orientation6d: torch.Tensor, root_positions: torch.Tensor, parents: tuple[int, ...]
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -180,12 +201,7 @@ def motion_tensors_from_outputs(
     root_orientation6d: (..., T, 6) world root rotation. root_positions: (..., T, 3) metres.
     Returns (local rotmats (..., T, J, 3, 3), root positions (..., T, 3)).
     """
-    G = sixd_to_matrix(global_rot6d)
-    eye = torch.eye(3, dtype=G.dtype, device=G.device).expand_as(G[..., :1, :, :])
-    G = torch.cat([eye, G[..., 1:, :, :]], dim=-3)
-    local = local_rotations_from_global(G, parents)
-    local = torch.cat([sixd_to_matrix(root_orientation6d)[..., None, :, :], local[..., 1:, :, :]], dim=-3)
-    return local, root_positions
+    return rotations_from_outputs(global_rot6d, root_orientation6d, parents)[0], root_positions
 
 
 def motion_from_tensors(local_rotmats: torch.Tensor, root_positions: torch.Tensor, skeleton: Skeleton, fps: float) -> Motion:

@@ -2,12 +2,49 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import torch
 
 from nemf_core.motion import Motion
 from nemf_core.rotations import quat_to_matrix, skew_to_vector
 from nemf_core.skeleton import Skeleton
+
+
+@lru_cache(maxsize=64)
+def _tree(parents: tuple[int, ...]) -> tuple[tuple[tuple[int, ...], tuple[int, ...]], ...]:
+    """The joints of each depth below the root with their parents: ((joints, parents), ...), depth 1 first."""
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    levels = []
+    for d in range(1, max(depth, default=0) + 1):
+        joints = tuple(j for j in range(len(parents)) if depth[j] == d)
+        levels.append((joints, tuple(parents[j] for j in joints)))
+    return tuple(levels)
+
+
+@lru_cache(maxsize=64)
+def _chains(parents: tuple[int, ...]) -> np.ndarray:
+    """(J, J) 0/1 matrix A with A[j, k] = 1 when k (not the root) lies on the path from the root to j,
+    j included: a joint's position is the root's plus A @ (its bones turned into the world)."""
+    J = len(parents)
+    A = np.zeros((J, J))
+    for j in range(1, J):
+        k = j
+        while k > 0:
+            A[j, k] = 1.0
+            k = parents[k]
+    return A
+
+
+def _bones(global_rotmats: torch.Tensor, offsets: torch.Tensor, parents: tuple[int, ...]) -> torch.Tensor:
+    """Each joint's offset turned by its parent's global rotation (..., J, 3); zero for the root."""
+    par = torch.as_tensor([0, *parents[1:]], device=global_rotmats.device)
+    offsets = offsets.to(global_rotmats)
+    bones = (global_rotmats[..., par, :, :] @ offsets[..., None])[..., 0]
+    return torch.cat([torch.zeros_like(bones[..., :1, :]), bones[..., 1:, :]], dim=-2)
 
 
 def forward_kinematics(
@@ -23,18 +60,21 @@ def forward_kinematics(
     offsets: (J, 3) rest bone translations, or (..., J, 3) per frame; row 0 is ignored.
     parents: J parent indices in depth-first order, -1 for the root.
     Returns (global_rotmats (..., J, 3, 3), global_positions (..., J, 3)), positions in offset units.
+
+    Rotations are composed one tree depth at a time (all joints of a depth in one batched product) and
+    positions summed along each joint's chain in one product, so the cost grows with the tree's depth,
+    not its joint count.
     """
     J = local_rotmats.shape[-3]
     if len(parents) != J:
         raise ValueError(f"{len(parents)} parents for {J} joints")
-    offsets = offsets.to(local_rotmats)
-    rots = [local_rotmats[..., 0, :, :]]
-    poss = [root_positions]
-    for j in range(1, J):
-        p = parents[j]
-        rots.append(rots[p] @ local_rotmats[..., j, :, :])
-        poss.append(poss[p] + (rots[p] @ offsets[..., j, :, None])[..., 0])
-    return torch.stack(rots, dim=-3), torch.stack(poss, dim=-2)
+    parents = tuple(int(p) for p in parents)
+    dim = local_rotmats.ndim - 3
+    G = local_rotmats
+    for joints, pars in _tree(parents):
+        idx = torch.as_tensor(joints, device=G.device)
+        G = G.index_copy(dim, idx, G[..., list(pars), :, :] @ local_rotmats[..., list(joints), :, :])
+    return G, root_positions[..., None, :] + positions_from_global_rotations(G, offsets, parents)
 
 
 def end_site_positions(
@@ -88,10 +128,7 @@ def motion_global_positions(motion: Motion, include_end_sites: bool = False) -> 
 
 def positions_from_global_rotations(global_rotmats: torch.Tensor, offsets: torch.Tensor, parents: tuple[int, ...] | list[int]) -> torch.Tensor:
     """Joint positions (..., J, 3) from global rotations (..., J, 3, 3), the root at the origin:
-    p[j] = p[parent] + G[parent] @ offset[j]. Offsets (J, 3) in metres."""
-    offsets = offsets.to(global_rotmats)
-    pos = [global_rotmats.new_zeros(global_rotmats.shape[:-3] + (3,))]
-    for j in range(1, len(parents)):
-        p = parents[j]
-        pos.append(pos[p] + (global_rotmats[..., p, :, :] @ offsets[j, :, None])[..., 0])
-    return torch.stack(pos, dim=-2)
+    p[j] = p[parent] + G[parent] @ offset[j]. Offsets (J, 3) or (..., J, 3), in metres or any unit."""
+    parents = tuple(int(p) for p in parents)
+    A = torch.as_tensor(_chains(parents), dtype=global_rotmats.dtype, device=global_rotmats.device)
+    return A @ _bones(global_rotmats, offsets, parents)

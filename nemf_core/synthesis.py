@@ -8,23 +8,66 @@ from __future__ import annotations
 import torch
 
 from nemf_core.checkpoint import NeMFModel
-from nemf_core.features import integrate_root_velocity, local_features, motion_from_tensors, motion_tensors_from_outputs
+from nemf_core.features import (
+    features_from_kinematics,
+    integrate_root_velocity,
+    local_features,
+    motion_from_tensors,
+    rotations_from_outputs,
+)
+from nemf_core.kinematics import positions_from_global_rotations
 from nemf_core.model.field import clip_times
 from nemf_core.motion import Motion
 
 
 def _local_rotations(model: NeMFModel, z_local, z_global, t) -> torch.Tensor:
     """Decoded local rotations (B, T, J, 3, 3) at times t (T,), the root's from the global head."""
+    return _rotations(model, z_local, z_global, t)[0]
+
+
+def _rotations(model: NeMFModel, z_local, z_global, t) -> tuple[torch.Tensor, torch.Tensor]:
+    """Decoded (local rotations, pelvis-frame global rotations), each (B, T, J, 3, 3), at times t (T,)."""
     rot6, root6 = model.prior.decode(z_local, z_global, t)
-    dummy = torch.zeros(rot6.shape[:2] + (3,), dtype=rot6.dtype, device=rot6.device)
-    return motion_tensors_from_outputs(rot6, root6, dummy, model.skeleton.parents)[0]
+    return rotations_from_outputs(rot6, root6, model.skeleton.parents)
 
 
-def _gmp_translation(model: NeMFModel, local_R: torch.Tensor, fps: float, start) -> torch.Tensor:
+def _offsets(model: NeMFModel, like: torch.Tensor) -> torch.Tensor:
+    return torch.as_tensor(model.skeleton.offsets, dtype=like.dtype, device=like.device)
+
+
+def _gmp_translation(model: NeMFModel, local_R: torch.Tensor, fps: float, start, kinematics=None) -> torch.Tensor:
+    """Root positions (B, T, 3) integrated from the GMP's output on local rotations (B, T, J, 3, 3);
+    ``kinematics``: their pelvis-frame (global rotations, positions) if already known."""
     sk = model.skeleton
-    offsets = torch.as_tensor(sk.offsets, dtype=local_R.dtype, device=local_R.device)
-    g = model.gmp(local_features(local_R, offsets, sk.parents, fps))
+    if kinematics is None:
+        feats = local_features(local_R, _offsets(model, local_R), sk.parents, fps)
+    else:
+        feats = features_from_kinematics(local_R, *kinematics, fps)
+    g = model.gmp(feats)
     return integrate_root_velocity(g["velocity"], g["height"], fps, sk.up_axis, start)
+
+
+def decode_kinematics(
+    model: NeMFModel,
+    z_local: torch.Tensor,
+    z_global: torch.Tensor,
+    start: torch.Tensor | None = None,
+    frames: int | None = None,
+    bf16: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``decode_tensors`` at the model's rate, also returning the pelvis-frame global rotations
+    (B, T, J, 3, 3) and joint positions (B, T, J, 3) (m) it computes on the way: (local rotations, root
+    positions, global rotations, positions), float32, each computed once (what the TTO energy needs).
+    ``bf16`` runs the field and the GMP under bfloat16 autocast; the kinematics stay float32."""
+    n = frames or model.clip_length
+    t = clip_times(n, model.clip_length, device=z_local.device)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        local_R, G = _rotations(model, z_local, z_global, t)
+    local_R, G = local_R.float(), G.float()
+    P = positions_from_global_rotations(G, _offsets(model, G), model.skeleton.parents)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        root = _gmp_translation(model, local_R, model.fps, start, kinematics=(G, P))
+    return local_R, root.float(), G, P
 
 
 def decode_tensors(

@@ -189,3 +189,29 @@ def test_angular_velocity_rejects_a_matrix_axis_as_time(dim):
     """dim must index a frame axis, not one of the two matrix axes."""
     with pytest.raises(ValueError, match="frame axis"):
         angular_velocity(torch.eye(3).expand(4, 3, 3), 30.0, dim=dim)
+
+
+def _sequential_fk(local, root, offsets, parents):
+    """The textbook joint-by-joint recursion, as a reference for the depth-batched implementation."""
+    rots, poss = [local[..., 0, :, :]], [root]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        rots.append(rots[p] @ local[..., j, :, :])
+        poss.append(poss[p] + (rots[p] @ offsets[j, :, None])[..., 0])
+    return torch.stack(rots, dim=-3), torch.stack(poss, dim=-2)
+
+
+def test_depth_batched_forward_kinematics_equals_the_joint_by_joint_recursion_with_gradients():
+    """A random 12-joint tree (parents before children), random rotations: same values and gradients."""
+    gen = torch.Generator().manual_seed(3)
+    parents = [-1] + [int(torch.randint(0, j, (1,), generator=gen)) for j in range(1, 12)]
+    offsets = torch.randn(12, 3, generator=gen, dtype=F64)
+    v = torch.randn(2, 5, 12, 3, generator=gen, dtype=F64, requires_grad=True)
+    root = torch.randn(2, 5, 3, generator=gen, dtype=F64)
+    G, P = forward_kinematics(axis_angle_to_matrix(v), root, offsets, parents)
+    G_ref, P_ref = _sequential_fk(axis_angle_to_matrix(v), root, offsets, parents)
+    assert torch.allclose(G, G_ref, atol=1e-12) and torch.allclose(P, P_ref, atol=1e-12)
+    w = torch.randn(P.shape, generator=gen, dtype=F64)
+    (grad,) = torch.autograd.grad((P * w).sum() + G.sum(), v)
+    (grad_ref,) = torch.autograd.grad((P_ref * w).sum() + G_ref.sum(), v)
+    assert torch.allclose(grad, grad_ref, atol=1e-10)

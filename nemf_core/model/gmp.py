@@ -8,7 +8,7 @@ from torch import nn
 from nemf_core.features import LOCAL_CHANNELS
 from nemf_core.model.config import ModelConfig
 from nemf_core.model.normalizer import Normalizer
-from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual
+from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual, pointwise
 
 
 class GlobalMotionPredictor(nn.Module):
@@ -30,7 +30,7 @@ class GlobalMotionPredictor(nn.Module):
     def forward(self, local: torch.Tensor) -> dict[str, torch.Tensor]:
         B, T, J, C = local.shape
         x = self.normalizer.normalize("local", local).reshape(B, T, J * C).transpose(1, 2)
-        y = self.out(self.blocks(x)).transpose(1, 2)  # (B, T, 4 + C)
+        y = pointwise(self.out, self.blocks(x)).transpose(1, 2)  # (B, T, 4 + C)
         return {
             "velocity": self.normalizer.denormalize("root_velocity", y[..., :3]),
             "height": self.normalizer.denormalize("root_height", y[..., 3:4]),

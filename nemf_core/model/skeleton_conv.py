@@ -28,14 +28,32 @@ class SkeletonConv(nn.Module):
             index[j, : len(n)] = n
         self.register_buffer("index", torch.from_numpy(index.reshape(-1)), persistent=False)
         self.num_joints, self.c_in, self.neighbours = J, c_in, N
+        self.own_joint_only = N == 1 and bool((index[:, 0] == np.arange(J)).all())
         pad = (kernel - stride) // 2 if padding is None else padding
         self.conv = nn.Conv1d(J * N * c_in, J * c_out, kernel, stride=stride, padding=pad, groups=J)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         B, _, T = x.shape
+        if self.own_joint_only and self.conv.kernel_size == (1,) and self.conv.padding == (0,):
+            return _per_joint_linear(self.conv, x[..., :: self.conv.stride[0]], self.num_joints)
         x = x.reshape(B, self.num_joints, self.c_in, T)
         x = torch.cat([x, x.new_zeros(B, 1, self.c_in, T)], dim=1)[:, self.index]  # (B, J*N, C_in, T)
         return self.conv(x.reshape(B, -1, T))
+
+
+def _per_joint_linear(conv: nn.Conv1d, x: torch.Tensor, num_joints: int) -> torch.Tensor:
+    """A kernel-1 convolution with one group per joint, as a batched matrix product (the same result
+    as ``conv(x)`` without its im2col): x (B, J * C_in, T) -> (B, J * C_out, T)."""
+    B, _, T = x.shape
+    w = conv.weight[..., 0].reshape(num_joints, -1, conv.in_channels // num_joints)  # (J, C_out, C_in)
+    y = w @ x.reshape(B, num_joints, -1, T)  # (B, J, C_out, T)
+    return y.reshape(B, -1, T) + conv.bias[:, None]
+
+
+def pointwise(conv: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
+    """A kernel-1, stride-1, ungrouped convolution (B, C_in, T) -> (B, C_out, T) as one matrix product."""
+    y = conv.weight[..., 0] @ x
+    return y if conv.bias is None else y + conv.bias[:, None]
 
 
 class SkeletonPool(nn.Module):
@@ -98,7 +116,7 @@ class ConvResidual(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         T = x.shape[-1]
-        y = self.act(self.norm(self.conv(x)[..., :T])) + self.shortcut(x)
+        y = self.act(self.norm(self.conv(x)[..., :T])) + pointwise(self.shortcut, x)
         return self.pool(y) if self.pool is not None else y
 
 

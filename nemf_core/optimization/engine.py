@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 import torch
 
 from nemf_core.checkpoint import NeMFModel
-from nemf_core.features import pelvis_frame_kinematics
 from nemf_core.optimization.targets import Targets
 from nemf_core.rotations import geodesic_distance
-from nemf_core.synthesis import decode_tensors
+from nemf_core.synthesis import decode_kinematics
 
 ProgressCallback = Callable[[int, int, float], None]
 """Called as ``callback(iteration, total, loss)`` after every iteration (1-based)."""
@@ -60,15 +59,13 @@ def energy(
     """The TTO energy (a scalar) of latents against targets of T <= clip length frames (the field is
     rendered for those T frames only). ``target_kinematics``: the targets' pelvis-frame rotations and
     positions, if already computed."""
-    sk = model.skeleton
-    offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
-    start = targets.root_positions[:, 0]
-    T = targets.root_positions.shape[1]
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-        local_R, root = decode_tensors(model, z_local, z_global, start=start, frames=T)
-    local_R, root = local_R.float(), root.float()
-    G, P = pelvis_frame_kinematics(local_R, offsets, sk.parents)
-    G_t, P_t = target_kinematics or targets.pelvis_frame(offsets, sk.parents)
+    local_R, root, G, P = decode_kinematics(
+        model, z_local, z_global, start=targets.root_positions[:, 0], frames=targets.root_positions.shape[1], bf16=cfg.bf16
+    )
+    if target_kinematics is None:
+        offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
+        target_kinematics = targets.pelvis_frame(offsets, model.skeleton.parents)
+    G_t, P_t = target_kinematics
     jm = targets.joint_mask
     rot = _masked_mean(geodesic_distance(G[..., 1:, :, :], G_t[..., 1:, :, :]), jm[..., 1:])
     ori = _masked_mean(geodesic_distance(local_R[..., 0, :, :], targets.local_rotmats[..., 0, :, :]), jm[..., 0])

@@ -33,3 +33,18 @@ def test_any_joint_count_builds_a_normalized_block():
     parents = tuple([-1] + list(range(26)))
     block = SkeletonResidual(parents, 15, 30, kernel=4, stride=2, distance=2, pool=True)
     assert block(torch.randn(1, 27 * 15, 8)).isfinite().all()
+
+
+def test_kernel_one_convolutions_as_matrix_products_equal_the_convolutions():
+    """The shortcut's per-joint 1x1 convolution (stride 1 and 2) and an ungrouped 1x1 convolution run
+    as matrix products; they must give what the Conv1d modules themselves compute."""
+    from nemf_core.model.skeleton_conv import pointwise
+
+    torch.manual_seed(1)
+    x = torch.randn(2, 6 * 3, 11)
+    for stride in (1, 2):
+        conv = SkeletonConv(CHAIN, c_in=3, c_out=5, kernel=1, stride=stride, distance=0, padding=0)
+        assert conv.own_joint_only
+        assert torch.allclose(conv(x), conv.conv(x), atol=1e-6)
+    dense = torch.nn.Conv1d(18, 7, 1)
+    assert torch.allclose(pointwise(dense, x), dense(x), atol=1e-6)
