@@ -176,16 +176,20 @@ def stats_to_json(stats: dict[str, np.ndarray]) -> dict[str, list]:
 
 def bundle_checkpoints(prior_path: str | Path, gmp_path: str | Path, out: str | Path, half: bool = False) -> Path:
     """One checkpoint with the prior of one file and the GMP of another, which must share skeleton,
-    config and statistics; metadata merges their training configs and metrics. ``half`` stores network
+    statistics and config (except the GMP's own sizes, ``gmp_*``, taken from the GMP's file); metadata merges their training configs and metrics. ``half`` stores network
     weights as float16 (half the size; they are loaded back into float32), normalization buffers as float32."""
     a, b = read_metadata(prior_path), read_metadata(gmp_path)
     if "prior" not in a["parts"] or "gmp" not in b["parts"]:
         raise CheckpointError("--prior needs a checkpoint with a prior, --gmp one with a GMP")
-    for key in ("config", "skeleton", "profile", "stats", "fps", "clip_length"):
+    for key in ("skeleton", "profile", "stats", "fps", "clip_length"):
         if a[key] != b[key]:
             raise CheckpointError(f"the two checkpoints differ in {key}; train both on the same dataset and config")
-    meta = {**a, "train_config": {**a["train_config"], **b["train_config"]}, "metrics": {**a["metrics"], **b["metrics"]},
-            "commits": {"prior": a["commit"], "gmp": b["commit"]}, "commit": git_commit()}
+    prior_cfg = {k: v for k, v in a["config"].items() if not k.startswith("gmp_")}
+    gmp_cfg = {k: v for k, v in b["config"].items() if k.startswith("gmp_")}
+    if prior_cfg != {k: v for k, v in b["config"].items() if not k.startswith("gmp_")}:
+        raise CheckpointError("the two checkpoints differ in config outside the GMP's sizes; train both with the same config")
+    meta = {**a, "config": {**prior_cfg, **gmp_cfg}, "train_config": {**a["train_config"], **b["train_config"]},
+            "metrics": {**a["metrics"], **b["metrics"]}, "commits": {"prior": a["commit"], "gmp": b["commit"]}, "commit": git_commit()}
     tensors = {k: v for k, v in load_file(str(prior_path)).items() if k.startswith("prior.")}
     tensors.update({k: v for k, v in load_file(str(gmp_path)).items() if k.startswith("gmp.")})
     if half:

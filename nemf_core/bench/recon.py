@@ -28,16 +28,20 @@ def true_motion(model: NeMFModel, batch: dict[str, torch.Tensor]) -> tuple[torch
     return local_R, root
 
 
-def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False,
+            config=None) -> tuple[torch.Tensor, torch.Tensor]:
     """Encoder means of the clips, refined by ``iterations`` of batched test-time optimization (in
-    bfloat16 autocast with ``bf16``)."""
+    bfloat16 autocast with ``bf16``; other settings from ``config``, a TTOConfig)."""
     with torch.no_grad():
         mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
     if iterations == 0:
         return mu_l, mu_g
     from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 
-    res = optimize_latents(model, Targets.full(*true_motion(model, batch)), mu_l, mu_g, TTOConfig(iterations=iterations, bf16=bf16))
+    from dataclasses import replace
+
+    cfg = replace(config or TTOConfig(), iterations=iterations, bf16=bf16)
+    res = optimize_latents(model, Targets.full(*true_motion(model, batch)), mu_l, mu_g, cfg)
     return res.z_local, res.z_global
 
 
@@ -52,7 +56,8 @@ def mean_joint_speed(model: NeMFModel, z_l: torch.Tensor, z_g: torch.Tensor, sta
     return float(100 * (P[:, 1:] - P[:, :-1]).norm(dim=-1).mean() * fps)
 
 
-def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False) -> dict[str, torch.Tensor]:
+def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False,
+                          config=None) -> dict[str, torch.Tensor]:
     """Per-clip errors (B,) of a reconstruction: encoder means, refined by ``iterations`` of TTO (bf16
     autocast with ``bf16``; the errors are measured in float32).
 
@@ -63,7 +68,7 @@ def reconstruction_errors(model: NeMFModel, batch: dict[str, torch.Tensor], iter
     sk, prior = model.skeleton, model.prior
     parents = sk.parents
     offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
-    mu_l, mu_g = latents(model, batch, iterations, bf16)
+    mu_l, mu_g = latents(model, batch, iterations, bf16, config)
     with torch.no_grad():
         rot6, root6 = prior.decode(mu_l, mu_g)
     G_pred = sixd_to_matrix(rot6)
@@ -91,11 +96,12 @@ SUPER_SAMPLING_FPS = (30.0, 60.0, 120.0, 240.0)
 
 def benchmark_reconstruction(
     model: NeMFModel, dataset: DatasetFolder, split: str = "test", batch_size: int = 32, iterations: int = 0,
-    limit: int | None = None, smoothness: bool = False, bf16: bool = False,
+    limit: int | None = None, smoothness: bool = False, bf16: bool = False, config=None,
 ) -> dict[str, float]:
     """Mean of each error over the full clips of a split (the first ``limit``), the clip count and the
     wall seconds it took; with ``smoothness``, the mean joint speed (cm/s) of the same latents decoded at
-    30/60/120/240 fps. ``bf16`` runs the TTO in bfloat16 autocast."""
+    30/60/120/240 fps. ``bf16`` runs the TTO in bfloat16 autocast; ``config`` (a TTOConfig) sets the
+    other TTO settings (energy weights)."""
     import time
 
     if dataset.skeleton.names != model.skeleton.names:
@@ -107,7 +113,7 @@ def benchmark_reconstruction(
     began = time.perf_counter()
     speeds: dict[float, list[float]] = {f: [] for f in SUPER_SAMPLING_FPS}
     for batch in iterate_batches(clips, batch_size, drop_last=False):
-        for k, v in reconstruction_errors(model, batch, iterations, bf16).items():
+        for k, v in reconstruction_errors(model, batch, iterations, bf16, config).items():
             per.setdefault(k, []).append(v.detach())
         if smoothness:
             z_l, z_g = latents(model, batch, 0)

@@ -47,6 +47,7 @@ def recon(
     limit: Annotated[int | None, typer.Option(help="only the first N clips of the split")] = None,
     smoothness: Annotated[bool, typer.Option(help="also the mean joint speed at 30/60/120/240 fps")] = False,
     precisions: Annotated[str, typer.Option(help="comma-separated TTO precisions, rows for each: fp32 and/or bf16 (autocast)")] = "fp32",
+    local_weights: Annotated[str, typer.Option(help="comma-separated TTO weights of the local-rotation term (lambda_local), rows for each; 0: the training energy")] = "0",
     threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
 ) -> None:
@@ -63,25 +64,35 @@ def recon(
     bad = [p for p in precision_list if p not in ("fp32", "bf16")]
     if bad or not precision_list:
         raise typer.BadParameter(f"precisions are fp32 and/or bf16, got {precisions!r}", param_hint="--precisions")
+    try:
+        weights = [float(w) for w in local_weights.split(",") if w.strip()]
+    except ValueError:
+        raise typer.BadParameter(f"comma-separated numbers, got {local_weights!r}", param_hint="--local-weights") from None
+    if not weights or any(not w >= 0 for w in weights):
+        raise typer.BadParameter(f"weights are numbers >= 0, got {local_weights!r}", param_hint="--local-weights")
+    from nemf_core.optimization import TTOConfig
+
     model = load_checkpoint(checkpoint, parts=("prior", "gmp"))
     ds = DatasetFolder(data)
     rows = []
     for k, n in enumerate(int(x) for x in iterations.split(",")):
         for p in precision_list if n > 0 else precision_list[:1]:
-            res = benchmark_reconstruction(model, ds, split, iterations=n, limit=limit, smoothness=smoothness and k == 0, bf16=p == "bf16")
-            rows.append((n, p if n > 0 else "-", res))
+            for w in weights if n > 0 else weights[:1]:
+                res = benchmark_reconstruction(model, ds, split, iterations=n, limit=limit, smoothness=smoothness and k == 0,
+                                               bf16=p == "bf16", config=TTOConfig(lambda_local=w))
+                rows.append((n, p if n > 0 else "-", w if n > 0 else None, res))
     if as_json:
-        typer.echo(json.dumps([{"iterations": n, "precision": p, **r} for n, p, r in rows]))
+        typer.echo(json.dumps([{"iterations": n, "precision": p, "lambda_local": w, **r} for n, p, w, r in rows]))
         return
-    typer.echo(f"reconstruction, {rows[0][2]['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps, "
+    typer.echo(f"reconstruction, {rows[0][3]['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps, "
                f"batches of 32, {torch.get_num_threads()} threads")
-    typer.echo("| TTO iterations | TTO precision | rotation (deg) | position (cm) | root orientation (deg) | translation (cm) | seconds |")
-    typer.echo("|---|---|---|---|---|---|---|")
-    for n, p, res in rows:
-        typer.echo(f"| {n} | {p} | {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} "
+    typer.echo("| TTO iterations | TTO precision | local-rotation weight | rotation (deg) | position (cm) | root orientation (deg) | translation (cm) | seconds |")
+    typer.echo("|---|---|---|---|---|---|---|---|")
+    for n, p, w, res in rows:
+        typer.echo(f"| {n} | {p} | {'-' if w is None else f'{w:g}'} | {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} "
                    f"| {res.get('translation_cm', float('nan')):.2f} | {res['seconds']:.1f} |")
     if smoothness:
-        first = rows[0][2]
+        first = rows[0][3]
         typer.echo("| decoded at (fps) | " + " | ".join(f"{int(f)}" for f in SUPER_SAMPLING_FPS) + " |")
         typer.echo("|---" * (len(SUPER_SAMPLING_FPS) + 1) + "|")
         typer.echo("| mean joint speed (cm/s) | " + " | ".join(f"{first[f'speed_cm_s_{int(f)}fps']:.1f}" for f in SUPER_SAMPLING_FPS) + " |")

@@ -2,7 +2,8 @@
 
 Energy (training weights): lambda_rot * geodesic(global joint rotations, pelvis frame) + lambda_ori *
 geodesic(root orientation) + lambda_pos * L1(pelvis-frame FK positions) + lambda_trans * L1(root
-translation), each averaged over the observed entries. Learning rate 0.1, multiplied by 0.7 at one and two
+translation), each averaged over the observed entries; optionally (``lambda_local``, off by default: not a training
+term) + lambda_local * geodesic(parent-relative rotations of the non-root joints). Learning rate 0.1, multiplied by 0.7 at one and two
 thirds of the iterations (0.1 -> 0.07 -> 0.049 over 600 iterations, as in the paper).
 """
 
@@ -31,6 +32,7 @@ class TTOConfig:
     lambda_ori: float = 1.0
     lambda_pos: float = 10.0
     lambda_trans: float = 1.0
+    lambda_local: float = 0.0
     bf16: bool = False
     seed: int = 0
 
@@ -72,7 +74,11 @@ def energy(
     pos_mask = jm[..., None].expand_as(P)
     pos = _masked_mean((P - P_t).abs(), pos_mask)
     trans = _masked_mean((root - targets.root_positions).abs(), targets.root_mask[..., None].expand_as(root))
-    return cfg.lambda_rot * rot + cfg.lambda_ori * ori + cfg.lambda_pos * pos + cfg.lambda_trans * trans
+    total = cfg.lambda_rot * rot + cfg.lambda_ori * ori + cfg.lambda_pos * pos + cfg.lambda_trans * trans
+    if cfg.lambda_local:
+        local = _masked_mean(geodesic_distance(local_R[..., 1:, :, :], targets.local_rotmats[..., 1:, :, :]), jm[..., 1:])
+        total = total + cfg.lambda_local * local
+    return total
 
 
 def optimize_latents(

@@ -100,3 +100,19 @@ def test_energy_equals_the_long_way_round_in_value_and_gradient():
     g_slow = torch.autograd.grad(slow, (zl, zg))
     for a, b in zip(g_fast, g_slow):
         assert torch.allclose(a, b, rtol=1e-3, atol=1e-6 * float(b.abs().max()))
+
+
+def test_the_local_rotation_term_adds_its_weighted_geodesic(tiny_checkpoint):
+    """lambda_local adds lambda_local x the mean geodesic of the non-root local rotations, nothing else."""
+    from dataclasses import replace
+
+    from nemf_core.optimization.engine import energy
+    from nemf_core.rotations import geodesic_distance
+
+    model, targets, (zl0, zg0) = fixture_problem(tiny_checkpoint)
+    base = energy(model, zl0, zg0, targets, TTOConfig())
+    with_local = energy(model, zl0, zg0, targets, replace(TTOConfig(), lambda_local=2.0))
+    R, _ = decode_tensors(model, zl0, zg0, start=targets.root_positions[:, 0])
+    local = geodesic_distance(R[..., 1:, :, :], targets.local_rotmats[..., 1:, :, :]).mean()
+    assert float(local) > 1e-3
+    assert abs(float(with_local - base) - 2.0 * float(local)) < 1e-5

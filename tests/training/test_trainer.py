@@ -57,6 +57,23 @@ def test_gmp_trains_and_bundles_with_a_prior(tiny_dataset, tmp_path):
     assert any(k.startswith("prior.") for k in keys) and any(k.startswith("gmp.") for k in keys)
 
 
+def test_a_gmp_of_other_sizes_bundles_with_a_prior_and_other_differences_are_refused(tiny_dataset, tmp_path):
+    """A smaller GMP trained later goes with an existing prior: the bundle takes the GMP's sizes from the
+    GMP's file and the rest of the config from the prior's; a prior of another config is refused."""
+    from nemf_core.checkpoint import CheckpointError
+
+    run("prior", tiny_dataset, tmp_path / "p", epochs=1)
+    small = replace(TINY, gmp_skeleton_channels=(2, 2), gmp_conv_channels=(8, 8), gmp_kernel=3)
+    train(Run("gmp", tiny_dataset, tmp_path / "g", small, replace(TCFG, epochs=1), progress=False))
+    model = load_checkpoint(bundle_checkpoints(tmp_path / "p" / "best.safetensors", tmp_path / "g" / "best.safetensors", tmp_path / "m.safetensors"))
+    assert model.config.gmp_kernel == 3 and model.config.gmp_conv_channels == (8, 8)
+    assert model.config.decoder_width == TINY.decoder_width
+    other = replace(TINY, decoder_width=TINY.decoder_width * 2)
+    train(Run("gmp", tiny_dataset, tmp_path / "o", other, replace(TCFG, epochs=1), progress=False))
+    with pytest.raises(CheckpointError, match="outside the GMP"):
+        bundle_checkpoints(tmp_path / "p" / "best.safetensors", tmp_path / "o" / "best.safetensors", tmp_path / "x.safetensors")
+
+
 def test_bf16_autocast_trains(tiny_dataset, tmp_path):
     summary = run("gmp", tiny_dataset, tmp_path, epochs=1, bf16=True)
     assert np.isfinite(summary["best_val"])
@@ -87,18 +104,21 @@ def test_train_all_bundles_a_usable_checkpoint_and_bench_recon_reads_it(tiny_dat
     assert result.exit_code == 0, result.output
     ckpt = tmp_path / "model.safetensors"
     args = ["bench", "recon", "--data", str(tiny_dataset), "--checkpoint", str(ckpt), "--split", "val", "--iterations", "0,2",
-            "--precisions", "fp32,bf16", "--json"]
+            "--precisions", "fp32,bf16", "--local-weights", "0,1", "--json"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     import json
 
     rows = json.loads(result.output.strip().splitlines()[-1])
-    assert [(r["iterations"], r["precision"]) for r in rows] == [(0, "-"), (2, "fp32"), (2, "bf16")]
+    assert [(r["iterations"], r["precision"], r["lambda_local"]) for r in rows] == [
+        (0, "-", None), (2, "fp32", 0), (2, "fp32", 1), (2, "bf16", 0), (2, "bf16", 1)]
     for res in rows:
         assert res["clips"] == 1 and res["seconds"] > 0
         assert all(np.isfinite(res[k]) and res[k] > 0 for k in ("rotation_deg", "position_cm", "orientation_deg", "translation_cm"))
-    result = runner.invoke(app, [*args[:-3], "--precisions", "fp16"])
+    result = runner.invoke(app, [*args[:-5], "--precisions", "fp16"])
     assert result.exit_code != 0 and "fp32 and/or bf16" in result.output
+    result = runner.invoke(app, [*args[:-3], "--local-weights", "-1"])
+    assert result.exit_code != 0 and "--local-weights" in result.output
 
 
 def test_a_half_precision_bundle_is_half_the_size_and_computes_nearly_the_same(tiny_dataset, tmp_path):
