@@ -31,7 +31,8 @@ def true_motion(model: NeMFModel, batch: dict[str, torch.Tensor]) -> tuple[torch
 def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False,
             config=None) -> tuple[torch.Tensor, torch.Tensor]:
     """Encoder means of the clips, refined by ``iterations`` of batched test-time optimization (in
-    bfloat16 autocast with ``bf16``; other settings from ``config``, a TTOConfig)."""
+    bfloat16 autocast with ``bf16``; other settings from ``config``, a TTOConfig, by default those of
+    ``nemf reconstruct``)."""
     with torch.no_grad():
         mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
     if iterations == 0:
@@ -40,7 +41,9 @@ def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 
 
     from dataclasses import replace
 
-    cfg = replace(config or TTOConfig(), iterations=iterations, bf16=bf16)
+    from nemf_core.tasks.reconstruct import FIT_TTO
+
+    cfg = replace(config or FIT_TTO, iterations=iterations, bf16=bf16)
     res = optimize_latents(model, Targets.full(*true_motion(model, batch)), mu_l, mu_g, cfg)
     return res.z_local, res.z_global
 

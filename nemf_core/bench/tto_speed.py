@@ -96,21 +96,24 @@ def inbetween_seconds(model: NeMFModel, frames: int = 41, context: int = 10, ite
 
 def part_seconds(model: NeMFModel, frames: int = 41, iterations: int = 20) -> dict[str, float]:
     """Median milliseconds of the forward and backward pass of each part of one TTO iteration at batch
-    1 and ``frames`` frames: ``field`` (the motion field's 6D outputs), ``rotations`` (field and 6D to
-    local rotation matrices), ``kinematics`` (pelvis-frame FK), ``features`` (the GMP's input features,
-    FK included) and ``gmp`` (the global motion predictor on fixed features)."""
-    from nemf_core.features import local_features, pelvis_frame_kinematics
+    1 and ``frames`` frames, as ``decode_kinematics`` runs them: ``field`` (the motion field's 6D
+    outputs), ``rotations`` (field, then 6D to global and local rotation matrices), ``kinematics``
+    (pelvis-frame joint positions from the global rotations), ``features`` (the GMP's input features
+    from those) and ``gmp`` (the global motion predictor on fixed features)."""
+    from nemf_core.features import features_from_kinematics
+    from nemf_core.kinematics import positions_from_global_rotations
     from nemf_core.model.field import clip_times
-    from nemf_core.synthesis import _local_rotations
+    from nemf_core.synthesis import _rotations
 
     z_l, z_g = (z.requires_grad_(True) for z in sample_latents(model, 1, seed=0))
     t = clip_times(frames, model.clip_length)
     offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
     parents = model.skeleton.parents
     with torch.no_grad():
-        R = _local_rotations(model, z_l, z_g, t)
-        feats = local_features(R, offsets, parents, model.fps)
-    R, feats = R.requires_grad_(True), feats.requires_grad_(True)
+        R, G = _rotations(model, z_l, z_g, t)
+        P = positions_from_global_rotations(G, offsets, parents)
+        feats = features_from_kinematics(R, G, P, model.fps)
+    R, G, P, feats = (x.requires_grad_(True) for x in (R, G, P, feats))
 
     def field():
         rot6, root6 = model.prior.decode(z_l, z_g, t)
@@ -118,9 +121,9 @@ def part_seconds(model: NeMFModel, frames: int = 41, iterations: int = 20) -> di
 
     parts = {
         "field": field,
-        "rotations": lambda: _local_rotations(model, z_l, z_g, t).sum(),
-        "kinematics": lambda: sum(x.sum() for x in pelvis_frame_kinematics(R, offsets, parents)),
-        "features": lambda: local_features(R, offsets, parents, model.fps).sum(),
+        "rotations": lambda: sum(x.sum() for x in _rotations(model, z_l, z_g, t)),
+        "kinematics": lambda: positions_from_global_rotations(G, offsets, parents).sum(),
+        "features": lambda: features_from_kinematics(R, G, P, model.fps).sum(),
         "gmp": lambda: model.gmp(feats)["velocity"].sum(),
     }
     out = {}

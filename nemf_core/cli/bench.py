@@ -47,7 +47,7 @@ def recon(
     limit: Annotated[int | None, typer.Option(help="only the first N clips of the split")] = None,
     smoothness: Annotated[bool, typer.Option(help="also the mean joint speed at 30/60/120/240 fps")] = False,
     precisions: Annotated[str, typer.Option(help="comma-separated TTO precisions, rows for each: fp32 and/or bf16 (autocast)")] = "fp32",
-    local_weights: Annotated[str, typer.Option(help="comma-separated TTO weights of the local-rotation term (lambda_local), rows for each; 0: the training energy")] = "0",
+    local_weights: Annotated[str, typer.Option(help="comma-separated TTO weights of the local-rotation term (lambda_local), rows for each; 0: the training energy; 1: what nemf reconstruct uses")] = "1",
     threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
 ) -> None:

@@ -19,6 +19,14 @@ from nemf_core.tasks.common import Canonical, canonicalize, encode, motion_tenso
 from nemf_core.tasks.keyframe_fill import smoothstep
 
 
+FIT_TTO = TTOConfig(lambda_local=1.0)
+"""TTO settings for fitting a whole observed motion (reconstruction, interpolation's endpoints): the
+training energy plus the local-rotation term at weight 1. With every joint observed, the training energy
+leaves twists of the end joints weakly determined; the term took the local rotation error of 16 test
+clips after 300 iterations from 6.17 to 4.93 degrees for 1.51 -> 1.62 cm of position error (`nemf bench
+recon --iterations 300 --limit 16 --local-weights 0,1,3`; weight 3: 4.52 degrees, 1.84 cm)."""
+
+
 @dataclass
 class FittedLatents:
     """Latents (1, Z) of one motion, with the frame that maps them back to its world."""
@@ -39,7 +47,7 @@ def fit_latents(
     should_stop=None,
 ) -> FittedLatents:
     """Encode a motion (up to the clip length) and refine its latents by TTO on all of its frames."""
-    cfg = replace(config or TTOConfig(), iterations=iterations)
+    cfg = replace(config or FIT_TTO, iterations=iterations)
     c = canonicalize(model, motion)
     T, L = c.motion.num_frames, model.clip_length
     local_R, root = motion_tensors(c.motion)
@@ -107,7 +115,7 @@ def reconstruct_windows(
     """Reconstruction of a motion longer than the model's clip: clips of the model's length every ``hop``
     frames (default half a clip) at the model's rate, each canonicalized on its own, encoded and refined
     in one batched optimization, decoded at ``fps`` and blended across their overlaps."""
-    cfg = replace(config or TTOConfig(), iterations=iterations)
+    cfg = replace(config or FIT_TTO, iterations=iterations)
     L = model.clip_length
     m = resample(to_model_skeleton(model, motion).to_units("m"), model.fps)
     T = m.num_frames
