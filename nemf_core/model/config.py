@@ -19,7 +19,7 @@ class ModelConfig:
     Decoder: ``decoder_layers`` Linear-LayerNorm-ReLU layers of ``decoder_width``; the local head reads
     layer ``local_head_after`` and the last ``global_layers`` layers also see z_g.
     GMP: skeleton-conv blocks (channels per joint, kernel ``gmp_kernel``, distance 1, stride 1), then
-    1D-conv blocks with ``gmp_conv_channels``.
+    1D-conv blocks with ``gmp_conv_channels`` and kernel ``gmp_conv_kernel`` (default: ``gmp_kernel``).
     """
 
     clip_length: int = 128
@@ -38,6 +38,7 @@ class ModelConfig:
     gmp_skeleton_channels: tuple[int, ...] = (30, 60, 120)
     gmp_conv_channels: tuple[int, ...] = (512, 256, 256, 128)
     gmp_kernel: int = 15
+    gmp_conv_kernel: int | None = None
 
     def __post_init__(self) -> None:
         blocks = len(self.encoder_channels)

@@ -44,3 +44,21 @@ def test_the_encoder_rejects_clips_of_the_wrong_length():
         assert "128" in str(exc)
     else:
         raise AssertionError("expected a ValueError")
+
+
+def test_the_gmp_convolution_blocks_take_their_own_kernel_and_old_configs_keep_one_kernel():
+    """gmp_conv_kernel sets the 1D blocks' kernel apart from the skeleton blocks'; a config saved
+    before the field existed (no key) builds the GMP with gmp_kernel everywhere."""
+    from dataclasses import replace
+
+    from nemf_core.model.config import ModelConfig
+
+    sk = dog_skeleton(12)
+    cfg = replace(TINY, gmp_kernel=3, gmp_conv_kernel=9)
+    _, _, gmp = build_networks(cfg, sk, profile(), None)
+    kernels = [m.kernel_size[0] for m in gmp.modules() if isinstance(m, torch.nn.Conv1d) and m.kernel_size[0] > 1]
+    assert kernels == [3, 3, 3] + [9] * len(TINY.gmp_conv_channels)
+    assert gmp(torch.randn(1, 20, 12, 15))["velocity"].shape == (1, 20, 3)
+    old = {k: v for k, v in TINY.to_dict().items() if k != "gmp_conv_kernel"}
+    assert ModelConfig.from_dict(old).gmp_conv_kernel is None
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
