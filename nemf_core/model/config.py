@@ -98,9 +98,14 @@ DEFAULT = ModelConfig(
     encoder_channels=(16, 32, 64, 128),
     root_encoder_channels=(32, 64, 128, 128),
     decoder_width=384,
-    gmp_skeleton_channels=(16, 32, 32),
-    gmp_conv_channels=(128, 128, 64, 64),
+    gmp_skeleton_channels=(8, 16),
+    gmp_kernel=7,
+    gmp_conv_channels=(128, 64, 64, 32),
+    gmp_conv_kernel=15,
 )
+"""The bundled model's sizes. The GMP runs in every TTO iteration, so it is cut to two narrow skeleton
+blocks (kernel 7) before kernel-15 1D blocks: a receptive field of 69 frames at about a third of the
+cost of the first bundle's GMP (16/32/32 channels per joint, 128/128/64/64, kernel 15 throughout)."""
 
 TINY = ModelConfig(
     z_local=16,
