@@ -2,9 +2,10 @@
 
 Energy (training weights): lambda_rot * geodesic(global joint rotations, pelvis frame) + lambda_ori *
 geodesic(root orientation) + lambda_pos * L1(pelvis-frame FK positions) + lambda_trans * L1(root
-translation), each averaged over the observed entries; optionally (``lambda_local``, off by default: not a training
-term) + lambda_local * geodesic(parent-relative rotations of the non-root joints). Learning rate 0.1, multiplied by 0.7 at one and two
-thirds of the iterations (0.1 -> 0.07 -> 0.049 over 600 iterations, as in the paper).
+translation), each averaged over a clip's observed entries, then over the clips of a batch; optionally
+(``lambda_local``, off by default: not a training term) + lambda_local * geodesic(parent-relative
+rotations of the non-root joints). Learning rate 0.1, multiplied by 0.7 at one and two thirds of the
+iterations (0.1 -> 0.07 -> 0.049 over 600 iterations, as in the paper).
 """
 
 from __future__ import annotations
@@ -47,7 +48,10 @@ class OptimizationResult:
 
 
 def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    return (x * mask).sum() / mask.sum().clamp_min(1.0)
+    """Mean over the batch of each clip's mean over its observed entries: x and mask (B, ...). Each clip
+    weighs its terms as it would alone, so a batch optimizes every clip as a batch of one would."""
+    dims = tuple(range(1, x.ndim))
+    return ((x * mask).sum(dims) / mask.sum(dims).clamp_min(1.0)).mean()
 
 
 def energy(

@@ -130,3 +130,38 @@ def inbetween(
     root_m = torch.from_numpy(keys.root_positions)[None]
     out_q, out_p = inbetween_tensors(model, quats, root_m, rot_mask, root_mask, cfg, callback, should_stop)
     return keys.replace(rotations=out_q[0].numpy(), root_positions=out_p[0].numpy()).to_units(keyframes.units)
+
+
+def inbetween_batch(
+    model: NeMFModel,
+    keyframe_sets: list[Keyframes],
+    iterations: int = 600,
+    config: TTOConfig | None = None,
+    callback: ProgressCallback | None = None,
+    should_stop=None,
+) -> list[Motion]:
+    """:func:`inbetween` of several keyframe sets of one length in one batched optimization (the
+    throughput of B windows together is well above B windows one after another). Each result is what
+    :func:`inbetween` gives for its set alone, up to float rounding; the callback sees the batch's mean
+    loss, and ``should_stop`` stops the whole batch."""
+    if not keyframe_sets:
+        return []
+    lengths = {kf.length for kf in keyframe_sets}
+    if len(lengths) > 1:
+        raise TaskInputError(f"a batch needs keyframes of one length, got lengths {sorted(lengths)}")
+    for kf in keyframe_sets:
+        if kf.fps != model.fps:
+            raise TaskInputError(f"keyframes are at {kf.fps:g} fps; this model works at {model.fps:g} fps")
+        if kf.length > model.clip_length:
+            raise TaskInputError(f"length {kf.length} is more than the model's clip of {model.clip_length} frames")
+        model.check_skeleton(kf.skeleton)
+    cfg = replace(config or TTOConfig(), iterations=iterations)
+    parts = [keyframe_tensors(kf) for kf in keyframe_sets]
+    keys = [Motion(kf.skeleton, q[0].numpy(), r[0].numpy(), kf.fps).to_units("m") for kf, (q, r, _, _) in zip(keyframe_sets, parts)]
+    quats = torch.cat([p[0] for p in parts])
+    root_m = torch.stack([torch.from_numpy(k.root_positions) for k in keys])
+    rot_mask = torch.cat([p[2] for p in parts])
+    root_mask = torch.cat([p[3] for p in parts])
+    out_q, out_p = inbetween_tensors(model, quats, root_m, rot_mask, root_mask, cfg, callback, should_stop)
+    return [k.replace(rotations=out_q[b].numpy(), root_positions=out_p[b].numpy()).to_units(kf.units)
+            for b, (k, kf) in enumerate(zip(keys, keyframe_sets))]

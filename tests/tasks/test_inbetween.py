@@ -128,3 +128,27 @@ def test_inbetween_command_writes_the_motion(tiny_checkpoint, model, truth, tmp_
     bad.write_text('{"fps": 30, "length": 10, "keyframes": [{"frame": 12, "root_position": [0, 1, 0]}]}')
     result = CliRunner().invoke(app, ["inbetween", str(bad), str(tmp_path / "x.bvh"), "--checkpoint", str(tiny_checkpoint)])
     assert result.exit_code == 2 and "keyframes[0].frame" in result.output
+
+
+def test_a_batch_gives_each_set_what_it_gives_alone(model, truth):
+    """Two keyframe sets of one length (one partial, one in centimetres) optimized together: each
+    result matches the set's own in-betweening; sets of different lengths are refused by name."""
+    from nemf_core.tasks.common import TaskInputError
+    from nemf_core.tasks.inbetween import inbetween_batch
+
+    a = kfio.from_dict(keyframe_doc(truth, [0, 20, 59]), model.skeleton)
+    doc_b = keyframe_doc(truth, [0, 35, 59], partial={35: ["Hips", "Spine"]})
+    doc_b["units"] = "cm"
+    for k in doc_b["keyframes"]:
+        k["root_position"] = [100 * x for x in k["root_position"]]
+    b = kfio.from_dict(doc_b, model.skeleton)
+    together = inbetween_batch(model, [a, b], iterations=8)
+    for kf, out in zip((a, b), together):
+        alone = inbetween(model, kf, iterations=8)
+        assert out.skeleton.units == alone.skeleton.units == kf.units
+        np.testing.assert_allclose(out.root_positions, alone.root_positions, atol=1e-3 if kf.units == "m" else 1e-1)
+        assert angle(out.rotations, alone.rotations) < 1e-2
+    doc_c = keyframe_doc(truth, [0, 59])
+    doc_c["length"] = 70
+    with pytest.raises(TaskInputError, match="one length"):
+        inbetween_batch(model, [a, kfio.from_dict(doc_c, model.skeleton)], iterations=1)
