@@ -28,6 +28,8 @@ class Settings(BaseSettings):
     max_reconstruct_frames: int = Field(512, ge=1)
     max_keyframes: int = Field(128, ge=1)
     max_iterations: int = Field(2000, ge=0)
+    # queued in-betweenings of one length and iteration count that a worker runs in one optimization
+    batch_size: int = Field(8, ge=1, le=64)
     max_body_bytes: int = Field(5_000_000, ge=1)
     job_timeout_s: float = Field(600.0, gt=0)
     # on SIGTERM: how long open requests and running jobs may take before they are cut (jobs re-queued);

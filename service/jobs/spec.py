@@ -28,6 +28,19 @@ KINDS = ("reconstruct", "inbetween", "sample", "interpolate", "compose", "fit")
 MOTION_INPUTS = {"reconstruct": ("motion",), "interpolate": ("a", "b"), "compose": ("local", "global"), "fit": ("motion",)}
 
 
+def batch_key(spec: dict) -> tuple | None:
+    """Jobs with equal keys can run in one batched optimization; None: this job runs alone. Only
+    in-betweenings batch: same keyframe length and iteration count (other kinds are one clip of their
+    own length, or no optimization)."""
+    if spec.get("kind") != "inbetween":
+        return None
+    document = spec.get("inputs", {}).get("keyframes")
+    length = document.get("length") if isinstance(document, dict) else None
+    if not isinstance(length, int):
+        return None
+    return ("inbetween", length, spec.get("options", {}).get("iterations", 600))
+
+
 def job_spec(kind: str, inputs: dict, options: dict) -> dict:
     """The JSON spec of one job (``options`` without None values)."""
     if kind not in KINDS:

@@ -19,6 +19,7 @@ import json
 import sqlite3
 import time
 import uuid
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -180,6 +181,21 @@ class JobStore:
             db.execute("UPDATE jobs SET status = 'running', started_at = ?, worker_pid = ? WHERE id = ?",
                        (time.time(), worker_pid, row["id"]))
             return Job.from_row(db.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],)).fetchone())
+
+    def claim_like(self, worker_pid: int, job: Job, limit: int, key: Callable[[dict], object], scan: int = 256) -> list[Job]:
+        """Atomically take up to ``limit`` more queued jobs of ``job``'s kind whose ``key(spec)`` equals
+        ``job``'s (oldest first, among the ``scan`` oldest queued of that kind), to run in one batch."""
+        want = key(job.spec)
+        if limit < 1 or want is None:
+            return []
+        with self._transaction() as db:
+            rows = db.execute("SELECT id, spec FROM jobs WHERE status = 'queued' AND kind = ? ORDER BY created_at, rowid LIMIT ?",
+                              (job.kind, scan)).fetchall()
+            ids = [r["id"] for r in rows if key(json.loads(r["spec"])) == want][:limit]
+            now = job.started_at or time.time()  # they start with the job they join
+            for job_id in ids:
+                db.execute("UPDATE jobs SET status = 'running', started_at = ?, worker_pid = ? WHERE id = ?", (now, worker_pid, job_id))
+            return [Job.from_row(db.execute("SELECT * FROM jobs WHERE id = ?", (i,)).fetchone()) for i in ids]
 
     def update_progress(self, job_id: str, iteration: int, total: int, loss: float) -> None:
         with self._connect() as db:

@@ -24,6 +24,7 @@ from functools import partial
 from nemf_core.checkpoint import SkeletonMismatchError
 from nemf_core.errors import MotionFormatError
 from nemf_core.tasks.common import TaskInputError
+from service.jobs.spec import batch_key
 from service.jobs.store import Job, JobStore, StoreUnavailableError
 
 PROGRESS_EVERY = 5
@@ -112,6 +113,55 @@ def execute(model, store: JobStore, job: Job, timeout_s: float,
     persist(write, server_alive)
 
 
+def execute_batch(model, store: JobStore, jobs: list[Job], timeout_s: float,
+                  server_alive: Callable[[], bool] = parent_alive) -> None:
+    """Run claimed in-betweening jobs of one length and iteration count in one batched optimization
+    and record each one's outcome as ``execute`` would. A job whose input does not decode fails alone;
+    if the batch itself raises, every job is run again alone, so one job cannot fail another. The
+    batch stops early only when every job in it is cancelled (or timed out, or orphaned); a job
+    cancelled while the others go on ends cancelled when the batch ends."""
+    from nemf_core.tasks.inbetween import inbetween_batch
+    from service.jobs.spec import decode_inputs
+
+    ready, keyframes = [], []
+    for job in jobs:
+        try:
+            keyframes.append(decode_inputs(job.spec, model.skeleton, model.clip_length)["keyframes"])
+            ready.append(job)
+        except Exception as exc:
+            persist(partial(store.fail, job.id, error_document(exc)), server_alive)
+    if len(ready) < 2:
+        for job in ready:
+            execute(model, store, job, timeout_s, server_alive)
+        return
+    stops = [StopCheck(store, job.id, timeout_s, server_alive=server_alive) for job in ready]
+    writers = [ProgressWriter(store, job.id) for job in ready]
+
+    def progress(iteration: int, total: int, loss: float) -> None:
+        for write in writers:
+            write(iteration, total, loss)
+
+    def should_stop() -> bool:
+        return all([stop() for stop in stops])  # a list: every job's flags are refreshed
+
+    from service.jobs.runner import result_document
+
+    try:
+        motions = inbetween_batch(model, keyframes, ready[0].spec.get("options", {}).get("iterations", 600),
+                                  callback=progress, should_stop=should_stop)
+    except Exception as exc:
+        log.info("batch of %d jobs failed (%s); running each alone", len(ready), exc)
+        for job in ready:
+            execute(model, store, job, timeout_s, server_alive)
+        return
+    log.info("ran %d in-betweening jobs in one batch", len(ready))
+    for job, stop, motion in zip(ready, stops, motions):
+        if stop.orphaned:
+            log.warning("job %s abandoned: the server has exited", job.id)
+            continue
+        persist(_outcome(store, job.id, stop, result_document(motion), timeout_s), server_alive)
+
+
 def _outcome(store: JobStore, job_id: str, stop: StopCheck, result: dict, timeout_s: float) -> Callable[[], None]:
     """The store write that records how a job that ran to its end (or its stop) came out."""
     if stop.timed_out:
@@ -145,9 +195,10 @@ def persist(write: Callable[[], None], server_alive: Callable[[], bool] = parent
 
 
 def worker_main(checkpoint: str | None, database: str, threads: int, timeout_s: float, loaded, stop,
-                log_level: str | None = None) -> None:
+                log_level: str | None = None, batch_size: int = 1) -> None:
     """Process entry point (``multiprocessing`` spawn target). ``loaded`` and ``stop`` are Events.
-    ``log_level``: set up JSON logs at that level (the server does when it logs JSON itself)."""
+    ``log_level``: set up JSON logs at that level (the server does when it logs JSON itself).
+    ``batch_size``: up to this many queued jobs that ``batch_key`` groups run in one optimization."""
     import torch
 
     from nemf_core.checkpoint import load_checkpoint
@@ -169,7 +220,11 @@ def worker_main(checkpoint: str | None, database: str, threads: int, timeout_s: 
             if job is None:
                 stop.wait(IDLE_POLL_S)
                 continue
-            execute(model, store, job, timeout_s)
+            more = store.claim_like(pid, job, batch_size - 1, batch_key) if batch_size > 1 else []
+            if more:
+                execute_batch(model, store, [job, *more], timeout_s)
+            else:
+                execute(model, store, job, timeout_s)
         except StoreUnavailableError as exc:  # read-only, disk full, locked: keep serving
             log.warning("worker %d: job store unavailable: %s", pid, exc)
             stop.wait(STORE_RETRY_S)

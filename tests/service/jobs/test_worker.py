@@ -54,3 +54,65 @@ def test_a_cancel_flag_set_before_the_run_cancels_it(model, store):
     store.request_cancel(job.id)
     execute(model, store, job, timeout_s=60)
     assert store.get(job.id).status == "cancelled" and store.get(job.id).result is None
+
+
+def keyframe_doc(length: int, frames, seed: int = 0) -> dict:
+    """A keyframe document (centimetres) on the tiny model's skeleton, keyed at ``frames``."""
+    from nemf_core.motion_ops import drop_root
+    from tests.data.corpus import walker
+
+    m = drop_root(walker(length, seed=seed))
+    return {"fps": 30, "length": length, "joints": list(m.skeleton.names), "units": m.skeleton.units,
+            "rotation_format": "quat_wxyz",
+            "keyframes": [{"frame": int(f), "root_position": m.root_positions[f].tolist(), "rotations": m.rotations[f].tolist()}
+                          for f in frames]}
+
+
+def inbetween_spec(length=30, frames=(0, 12, 29), seed=0, iterations=6):
+    return job_spec("inbetween", {"keyframes": keyframe_doc(length, frames, seed)}, {"iterations": iterations})
+
+
+def test_claim_like_takes_only_queued_jobs_with_the_same_batch_key(store):
+    from service.jobs.spec import batch_key
+
+    ids = [store.create(s["kind"], s, queue_limit=8)[0].id for s in (
+        inbetween_spec(seed=0), inbetween_spec(length=40, frames=(0, 39)), inbetween_spec(seed=1),
+        job_spec("sample", {}, {}), inbetween_spec(seed=2, iterations=7), inbetween_spec(seed=3))]
+    first = store.claim(worker_pid=7)
+    assert first.id == ids[0]
+    more = store.claim_like(7, first, limit=1, key=batch_key)
+    assert [j.id for j in more] == [ids[2]]
+    more = store.claim_like(7, first, limit=8, key=batch_key)
+    assert [j.id for j in more] == [ids[5]]
+    assert all(store.get(i).status == "running" and store.get(i).worker_pid == 7 for i in (ids[0], ids[2], ids[5]))
+    assert [store.get(i).status for i in (ids[1], ids[3], ids[4])] == ["queued"] * 3
+    assert store.claim_like(7, store.get(ids[3]), limit=8, key=batch_key) == []  # sampling never batches
+
+
+def test_a_batch_records_each_jobs_own_outcome(model, store):
+    """Four in-betweenings claimed together: a bad one fails alone naming its field, a cancelled one
+    ends cancelled, and the other two succeed with what each gives when run alone."""
+    import numpy as np
+
+    from service.jobs.spec import batch_key
+    from service.jobs.worker import execute_batch
+
+    bad = inbetween_spec(seed=2)
+    bad["inputs"]["keyframes"]["keyframes"][1]["rotations"][0] = [1.0, 0.0]
+    specs = [inbetween_spec(seed=0), bad, inbetween_spec(seed=1), inbetween_spec(seed=3)]
+    ids = [store.create("inbetween", s, queue_limit=8)[0].id for s in specs]
+    first = store.claim(worker_pid=1)
+    jobs = [first, *store.claim_like(1, first, limit=7, key=batch_key)]
+    assert [j.id for j in jobs] == ids
+    store.request_cancel(ids[3])
+    execute_batch(model, store, jobs, timeout_s=60)
+    done = [store.get(i) for i in ids]
+    assert [j.status for j in done] == ["succeeded", "failed", "succeeded", "cancelled"]
+    assert done[1].error["errors"][0]["field"].startswith("keyframes.keyframes[1].rotations")
+    for i, spec in ((0, specs[0]), (2, specs[2])):
+        alone = store.create("inbetween", spec, queue_limit=8)[0]
+        execute(model, store, store.claim(worker_pid=2), timeout_s=60)
+        want = store.get(alone.id).result["motion"]
+        got = done[i].result["motion"]
+        np.testing.assert_allclose(got["root_positions"], want["root_positions"], atol=1e-3)
+        np.testing.assert_allclose(got["rotations"], want["rotations"], atol=1e-3)

@@ -96,3 +96,24 @@ def test_malformed_bvh_text_in_a_json_field_names_its_line(client):
     bad = bvh.dumps(walker(10, seed=6)).replace("OFFSET", "OFFSTE", 1)
     r = client.post("/v1/compose", json={"local": bad, "global": motion_doc(30, 2)})
     assert r.status_code == 422 and r.json()["errors"][0].get("line") == 4
+
+
+def test_queued_inbetweenings_of_one_length_run_in_one_batch(client):
+    """While the worker is busy, three in-betweenings of one length and iteration count queue up: the
+    worker then takes them together (one start time) and each gets its own result."""
+    doc = motion_doc(30)
+
+    def keys(f):
+        return {"fps": 30, "length": 30, "joints": doc["joints"], "units": "cm",
+                "keyframes": [{"frame": 0, "root_position": doc["root_positions"][0], "rotations": doc["rotations"][0]},
+                              {"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}]}
+
+    busy = client.post("/v1/reconstruct", json={"motion": motion_doc(128), "iterations": 400}).json()["id"]
+    ids = [client.post("/v1/inbetween", json={"keyframes": keys(f), "iterations": 3}).json()["id"] for f in (10, 20, 29)]
+    assert client.get(f"/v1/jobs/{busy}").json()["status"] in ("queued", "running")
+    done = [wait_for(client, i) for i in ids]
+    assert [d["status"] for d in done] == ["succeeded"] * 3
+    assert len({d["started_at"] for d in done}) == 1
+    last = [client.get(f"/v1/jobs/{i}/result").json()["motion"]["root_positions"][-1] for i in ids]
+    assert last[2] == pytest.approx(doc["root_positions"][29], abs=1e-6) and last[0] != last[2]
+    wait_for(client, busy)
