@@ -37,10 +37,9 @@ def latents(model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 
         mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
     if iterations == 0:
         return mu_l, mu_g
-    from nemf_core.optimization import Targets, TTOConfig, optimize_latents
-
     from dataclasses import replace
 
+    from nemf_core.optimization import Targets, optimize_latents
     from nemf_core.tasks.reconstruct import FIT_TTO
 
     cfg = replace(config or FIT_TTO, iterations=iterations, bf16=bf16)

@@ -11,13 +11,20 @@ from nemf_core.checkpoint import NeMFModel
 from nemf_core.features import motion_from_tensors
 from nemf_core.motion import Motion
 from nemf_core.motion_ops import resample, resampled_frames
-from nemf_core.rotations import quat_slerp
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ProgressCallback
+from nemf_core.rotations import quat_slerp
 from nemf_core.synthesis import decode_tensors
-from nemf_core.tasks.common import Canonical, canonicalize, encode, motion_tensors, pad_to_clip, to_model_skeleton, uncanonicalize
+from nemf_core.tasks.common import (
+    Canonical,
+    canonicalize,
+    encode,
+    motion_tensors,
+    pad_to_clip,
+    to_model_skeleton,
+    uncanonicalize,
+)
 from nemf_core.tasks.keyframe_fill import smoothstep
-
 
 FIT_TTO = TTOConfig(lambda_local=1.0)
 """TTO settings for fitting a whole observed motion (reconstruction, interpolation's endpoints): the

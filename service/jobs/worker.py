@@ -142,7 +142,7 @@ def execute_batch(model, store: JobStore, jobs: list[Job], timeout_s: float,
             write(iteration, total, loss)
 
     def should_stop() -> bool:
-        return all([stop() for stop in stops])  # a list: every job's flags are refreshed
+        return all([stop() for stop in stops])  # noqa: C419 (a list: every job's flags are refreshed)
 
     from service.jobs.runner import result_document
 

@@ -4,9 +4,9 @@ import torch
 
 from nemf_core.checkpoint import load_checkpoint
 from nemf_core.errors import MotionFormatError
-from nemf_core.io import json_motion, keyframes as kfio
+from nemf_core.io import keyframes as kfio
 from nemf_core.motion_ops import drop_root
-from nemf_core.rotations import quat_multiply, quat_conjugate
+from nemf_core.rotations import quat_conjugate, quat_multiply
 from nemf_core.tasks.inbetween import inbetween, slerp_fill
 from nemf_core.tasks.keyframe_fill import fill_quats
 from tests.data.corpus import walker
