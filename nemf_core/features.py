@@ -159,8 +159,9 @@ def motion_features(motion: Motion, profile: SkeletonProfile, dtype: torch.dtype
 def local_rotations_from_global(global_rotmats: torch.Tensor, parents: tuple[int, ...]) -> torch.Tensor:
     """Parent-relative rotations (..., J, 3, 3) from global ones: R_local[j] = G[parent]^T G[j]; the
     root's is its global rotation."""
-    par = list(parents[1:])
-    rel = global_rotmats[..., par, :, :].transpose(-1, -2) @ global_rotmats[..., 1:, :, :]
+    par = torch.as_tensor(parents[1:], device=global_rotmats.device)
+    dim = global_rotmats.ndim - 3
+    rel = global_rotmats.index_select(dim, par).transpose(-1, -2) @ global_rotmats[..., 1:, :, :]
     return torch.cat([global_rotmats[..., :1, :, :], rel], dim=-3)
 
 

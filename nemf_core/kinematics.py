@@ -43,7 +43,7 @@ def _bones(global_rotmats: torch.Tensor, offsets: torch.Tensor, parents: tuple[i
     """Each joint's offset turned by its parent's global rotation (..., J, 3); zero for the root."""
     par = torch.as_tensor([0, *parents[1:]], device=global_rotmats.device)
     offsets = offsets.to(global_rotmats)
-    bones = (global_rotmats[..., par, :, :] @ offsets[..., None])[..., 0]
+    bones = (global_rotmats.index_select(global_rotmats.ndim - 3, par) @ offsets[..., None])[..., 0]
     return torch.cat([torch.zeros_like(bones[..., :1, :]), bones[..., 1:, :]], dim=-2)
 
 
@@ -73,7 +73,8 @@ def forward_kinematics(
     G = local_rotmats
     for joints, pars in _tree(parents):
         idx = torch.as_tensor(joints, device=G.device)
-        G = G.index_copy(dim, idx, G[..., list(pars), :, :] @ local_rotmats[..., list(joints), :, :])
+        par = torch.as_tensor(pars, device=G.device)
+        G = G.index_copy(dim, idx, G.index_select(dim, par) @ local_rotmats.index_select(dim, idx))
     return G, root_positions[..., None, :] + positions_from_global_rotations(G, offsets, parents)
 
 

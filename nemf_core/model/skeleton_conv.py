@@ -37,7 +37,7 @@ class SkeletonConv(nn.Module):
         if self.own_joint_only and self.conv.kernel_size == (1,) and self.conv.padding == (0,):
             return _per_joint_linear(self.conv, x[..., :: self.conv.stride[0]], self.num_joints)
         x = x.reshape(B, self.num_joints, self.c_in, T)
-        x = torch.cat([x, x.new_zeros(B, 1, self.c_in, T)], dim=1)[:, self.index]  # (B, J*N, C_in, T)
+        x = torch.cat([x, x.new_zeros(B, 1, self.c_in, T)], dim=1).index_select(1, self.index)  # (B, J*N, C_in, T)
         return self.conv(x.reshape(B, -1, T))
 
 

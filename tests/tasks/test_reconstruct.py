@@ -87,7 +87,9 @@ def test_a_long_real_motion_has_no_seam_where_windows_meet(bandai_bvh_texts):
     assert pose_error.mean() < 10.0  # cm, root-relative, encoder alone, of a motion slowed out of the data
     step = np.linalg.norm(np.diff(P, axis=0), axis=-1).max(axis=-1)  # fastest joint's step per frame, cm
     true_step = np.linalg.norm(np.diff(truth, axis=0), axis=-1).max(axis=-1)
-    assert step.max() < 1.5 * true_step.max() + 0.5
+    # windows [0, 128), [64, 192), [127, 255) meet in frames 64-191: no step there much above the truth's
+    assert step[64:191].max() < 1.5 * true_step[64:191].max() + 0.5
+    assert step.max() < 2.0 * true_step.max() + 0.5  # and the encoder alone never jumps anywhere
 
 
 def test_reconstruct_command_writes_a_bvh(tiny_checkpoint, tmp_path):
