@@ -46,3 +46,19 @@ def test_positional_encoding_layout_is_sin_then_cos_without_pi():
     pe = positional_encoding(torch.tensor([0.5]), 3)
     expected = [torch.sin(torch.tensor(0.5 * 2**k)) for k in range(3)] + [torch.cos(torch.tensor(0.5 * 2**k)) for k in range(3)]
     torch.testing.assert_close(pe[0], torch.stack(expected))
+
+
+def test_the_fast_path_has_the_plain_paths_gradients():
+    """Training and test-time optimization differentiate the fast path: same gradients, latents and weights."""
+    f, zl, zg = field_and_latents()
+    t = torch.rand(2, 30) * 2 - 1
+    zl, zg = zl.requires_grad_(True), zg.requires_grad_(True)
+    grads = []
+    for plain in (False, True):
+        f.zero_grad()
+        local, root = f(t, zl, zg, plain=plain)
+        gl, gg = torch.autograd.grad((local.sin().sum() + root.cos().sum()), (zl, zg), retain_graph=True)
+        (local.sin().sum() + root.cos().sum()).backward()
+        grads.append((gl, gg, f.layers[3].frame.weight.grad.clone()))
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
