@@ -76,37 +76,15 @@ class MotionField(nn.Module):
         return [both if k >= self.first_global else z_local for k in range(len(self.layers))]
 
     def forward(self, t: torch.Tensor, z_local: torch.Tensor, z_global: torch.Tensor, plain: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """``plain=True`` computes every layer on concatenated per-frame inputs (the reference path).
-
-        The default path never concatenates: each layer's Linear is split into its hidden-state block
-        and its PE(t) block, and the PE blocks, biases and latent terms of all layers are summed before
-        the layers run, so a layer is one (batched) multiply-add, LayerNorm and ReLU."""
+        """``plain=True`` computes every layer on concatenated per-frame inputs (the reference path)."""
         B, T = t.shape
         enc = positional_encoding(t, self.bands).to(z_local.dtype)  # (B, T, 2 * bands)
-        if plain:
-            h, local = enc, None
-            for k, (layer, z) in enumerate(zip(self.layers, self.latent_inputs(z_local, z_global)), start=1):
-                h = layer.plain(h, z)
-                if k == self.local_after:
-                    local = self.local_head(h).reshape(B, T, self.num_joints, 6)
-                if k < len(self.layers):
-                    h = torch.cat([h, enc], dim=-1)
-            return local, self.global_head(h)
-        W = self.layers[0].frame.out_features
-        first = self.layers[0]
-        # per-frame constant terms of layers 2..L: PE(t) @ W_pe^T + bias, one product for all of them
-        pe_w = torch.cat([layer.frame.weight[:, W:] for layer in self.layers[1:]], dim=0)
-        pe_b = torch.cat([layer.frame.bias for layer in self.layers[1:]])
-        const = torch.nn.functional.linear(enc, pe_w, pe_b).split(W, dim=-1)
-        h = first(enc, first.latent(z_local))
+        h = enc
         local = None
-        latents = self.latent_inputs(z_local, z_global)
-        for k, layer in enumerate(self.layers[1:], start=2):
-            c = const[k - 2] + layer.latent(latents[k - 1])[:, None, :]  # (B, T, W)
-            pre = torch.addmm(c.reshape(B * T, W), h.reshape(B * T, W), layer.frame.weight[:, :W].t()).reshape(B, T, W)
-            if k - 1 == self.local_after:
+        for k, (layer, z) in enumerate(zip(self.layers, self.latent_inputs(z_local, z_global)), start=1):
+            h = layer.plain(h, z) if plain else layer(h, layer.latent(z))
+            if k == self.local_after:
                 local = self.local_head(h).reshape(B, T, self.num_joints, 6)
-            h = torch.relu(layer.norm(pre))
-        if self.local_after == len(self.layers):
-            local = self.local_head(h).reshape(B, T, self.num_joints, 6)
+            if k < len(self.layers):
+                h = torch.cat([h, enc], dim=-1)
         return local, self.global_head(h)
