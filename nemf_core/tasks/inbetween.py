@@ -119,17 +119,7 @@ def inbetween(
     should_stop=None,
 ) -> Motion:
     """The full motion of ``keyframes.length`` frames through the keyframes, in the keyframes' units."""
-    if keyframes.fps != model.fps:
-        raise TaskInputError(f"keyframes are at {keyframes.fps:g} fps; this model works at {model.fps:g} fps")
-    if keyframes.length > model.clip_length:
-        raise TaskInputError(f"length {keyframes.length} is more than the model's clip of {model.clip_length} frames")
-    cfg = replace(config or TTOConfig(), iterations=iterations)
-    model.check_skeleton(keyframes.skeleton)
-    quats, root, rot_mask, root_mask = keyframe_tensors(keyframes)
-    keys = Motion(keyframes.skeleton, quats[0].numpy(), root[0].numpy(), keyframes.fps).to_units("m")
-    root_m = torch.from_numpy(keys.root_positions)[None]
-    out_q, out_p = inbetween_tensors(model, quats, root_m, rot_mask, root_mask, cfg, callback, should_stop)
-    return keys.replace(rotations=out_q[0].numpy(), root_positions=out_p[0].numpy()).to_units(keyframes.units)
+    return inbetween_batch(model, [keyframes], iterations, config, callback, should_stop)[0]
 
 
 def inbetween_batch(
