@@ -90,10 +90,10 @@ def decode_tensors(
     fps = fps or model.fps
     L = model.clip_length
     n = frames or L
+    if fps == model.fps:
+        return decode_kinematics(model, z_local, z_global, start, n)[:2]
     t = clip_times(n, L, step=model.fps / fps, device=z_local.device)
     local_R = _local_rotations(model, z_local, z_global, t)
-    if fps == model.fps:
-        return local_R, _gmp_translation(model, local_R, fps, start)
     base = _local_rotations(model, z_local, z_global, clip_times(n, L, device=z_local.device))
     path = _gmp_translation(model, base, model.fps, start)  # (B, n, 3) at the model's rate
     src = torch.arange(t.shape[0], dtype=torch.float64, device=t.device) * (model.fps / fps)
