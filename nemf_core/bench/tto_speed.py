@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from contextlib import contextmanager, nullcontext
 
 import torch
 
@@ -60,13 +61,29 @@ def seconds_per_iteration(model: NeMFModel, with_gmp: bool, bf16: bool, iteratio
     return statistics.median(times)
 
 
+@contextmanager
+def autograd_paths(model: NeMFModel):
+    """Within the block the field and the GMP run as plain autograd graphs, not as their frozen-weight
+    single nodes (``frozen_field``, ``frozen_gmp``): the reference for timing those."""
+    modules = (model.prior.field, model.gmp)
+    before = [m.fast_frozen for m in modules]
+    for m in modules:
+        m.fast_frozen = False
+    try:
+        yield model
+    finally:
+        for m, value in zip(modules, before):
+            m.fast_frozen = value
+
+
 def inbetween_seconds(model: NeMFModel, frames: int = 41, context: int = 10, iterations: int = 600, bf16: bool = False,
-                      repeats: int = 3, seed: int = 0, batch: int = 1) -> dict[str, float]:
+                      repeats: int = 3, seed: int = 0, batch: int = 1, autograd_reference: bool = False) -> dict[str, float]:
     """Wall seconds of whole in-betweening calls (``inbetween_tensors``) of ``batch`` windows of
     ``frames`` frames, sampled motions keyed LAFAN1-style: full poses on the first ``context`` frames
-    and the last, optimized together. Runs fp32 and, with ``bf16``, bfloat16 autocast, alternating,
-    ``repeats`` times each; returns the medians (``fp32_s``, ``bf16_s``) and the mean root distance (m)
-    of the bf16 result from the fp32 one."""
+    and the last, optimized together. Runs fp32 and, with ``bf16``, bfloat16 autocast, and with
+    ``autograd_reference`` fp32 through ``autograd_paths``, alternating, ``repeats`` times each; returns
+    the medians (``fp32_s``, ``bf16_s``, ``autograd_s``), the mean root distance (m) of the bf16 result
+    from the fp32 one, and the largest root distance (m) of the autograd-path result from it."""
     from nemf_core.rotations import matrix_to_quat
     from nemf_core.tasks.inbetween import inbetween_tensors
 
@@ -79,18 +96,21 @@ def inbetween_seconds(model: NeMFModel, frames: int = 41, context: int = 10, ite
     observed[:, -1] = True
     rot_mask = observed[:, :, None].expand(batch, frames, model.skeleton.num_joints)
     root_mask = observed
-    precisions = (False, True) if bf16 else (False,)
-    times: dict[bool, list[float]] = {p: [] for p in precisions}
+    modes = ["fp32"] + (["bf16"] if bf16 else []) + (["autograd"] if autograd_reference else [])
+    times: dict[str, list[float]] = {m: [] for m in modes}
     results = {}
     for _ in range(repeats):
-        for p in precisions:
-            t0 = time.perf_counter()
-            results[p] = inbetween_tensors(model, quats, root, rot_mask, root_mask, TTOConfig(iterations=iterations, bf16=p))
-            times[p].append(time.perf_counter() - t0)
-    out = {"frames": frames, "iterations": iterations, "batch": batch, "fp32_s": statistics.median(times[False])}
+        for m in modes:
+            cfg = TTOConfig(iterations=iterations, bf16=m == "bf16")
+            with autograd_paths(model) if m == "autograd" else nullcontext():
+                t0 = time.perf_counter()
+                results[m] = inbetween_tensors(model, quats, root, rot_mask, root_mask, cfg)
+                times[m].append(time.perf_counter() - t0)
+    out = {"frames": frames, "iterations": iterations, "batch": batch, **{f"{m}_s": statistics.median(times[m]) for m in modes}}
     if bf16:
-        out["bf16_s"] = statistics.median(times[True])
-        out["bf16_vs_fp32_root_m"] = float((results[True][1] - results[False][1]).norm(dim=-1).mean())
+        out["bf16_vs_fp32_root_m"] = float((results["bf16"][1] - results["fp32"][1]).norm(dim=-1).mean())
+    if autograd_reference:
+        out["autograd_vs_fp32_root_m"] = float((results["autograd"][1] - results["fp32"][1]).norm(dim=-1).max())
     return out
 
 
@@ -138,4 +158,4 @@ def part_seconds(model: NeMFModel, frames: int = 41, iterations: int = 20) -> di
     return out
 
 
-__all__ = ["inbetween_seconds", "model_with_config", "part_seconds", "seconds_per_iteration"]
+__all__ = ["autograd_paths", "inbetween_seconds", "model_with_config", "part_seconds", "seconds_per_iteration"]

@@ -109,6 +109,7 @@ def speed(
     inbetween_iterations: Annotated[int, typer.Option(min=1, help="TTO iterations of each timed in-betweening")] = 600,
     inbetween_batches: Annotated[str, typer.Option(help="comma-separated numbers of windows optimized together, a row each")] = "1",
     parts_frames: Annotated[int | None, typer.Option(min=2, help="also time each part of an iteration (forward and backward) at this many frames")] = None,
+    autograd_reference: Annotated[bool, typer.Option("--autograd-reference", help="also time each in-betweening with the field and GMP as plain autograd graphs (the reference for their frozen-weight paths)")] = False,
 ) -> None:
     """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP;
     with --inbetween-frames, wall seconds of a default in-betweening of that window; with --parts-frames, each part's share."""
@@ -144,12 +145,16 @@ def speed(
         batches = [int(b) for b in inbetween_batches.split(",") if b.strip()]
         typer.echo(f"\nin-betweening {inbetween_frames}-frame windows (10 context frames and the last keyed), {inbetween_iterations} iterations, "
                    f"median of {repeats}, {torch.get_num_threads()} threads")
-        typer.echo("| windows together | fp32 (s) | bf16 (s) | bf16 speed-up | fp32 s per window | bf16 vs fp32 root (cm) |")
-        typer.echo("|---|---|---|---|---|---|")
+        ref_head = " autograd path (s) | frozen-path speed-up | autograd vs frozen root, max (cm) |" if autograd_reference else ""
+        typer.echo("| windows together | fp32 (s) | bf16 (s) | bf16 speed-up | fp32 s per window | bf16 vs fp32 root (cm) |" + ref_head)
+        typer.echo("|---|---|---|---|---|---|" + ("---|---|---|" if autograd_reference else ""))
         for b in batches:
-            r = inbetween_seconds(base, inbetween_frames, iterations=inbetween_iterations, bf16=True, repeats=repeats, batch=b)
+            r = inbetween_seconds(base, inbetween_frames, iterations=inbetween_iterations, bf16=True, repeats=repeats, batch=b,
+                                  autograd_reference=autograd_reference)
+            ref = (f" {r['autograd_s']:.2f} | x{r['autograd_s'] / r['fp32_s']:.2f} | {100 * r['autograd_vs_fp32_root_m']:.3f} |"
+                   if autograd_reference else "")
             typer.echo(f"| {b} | {r['fp32_s']:.2f} | {r['bf16_s']:.2f} | x{r['fp32_s'] / r['bf16_s']:.2f} | {r['fp32_s'] / b:.2f} "
-                       f"| {100 * r['bf16_vs_fp32_root_m']:.2f} |")
+                       f"| {100 * r['bf16_vs_fp32_root_m']:.2f} |" + ref)
 
 
 def _ints(text: str) -> list[int]:

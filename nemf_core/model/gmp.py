@@ -7,13 +7,19 @@ from torch import nn
 
 from nemf_core.features import LOCAL_CHANNELS
 from nemf_core.model.config import ModelConfig
+from nemf_core.model.frozen_gmp import can_use_frozen_gmp, frozen_gmp_forward
 from nemf_core.model.normalizer import Normalizer
 from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual, pointwise
 
 
 class GlobalMotionPredictor(nn.Module):
     """Local features (B, T, J, 15), raw units -> velocity (B, T, 3) m/s, height (B, T, 1) m, contact
-    logits (B, T, C). Fully convolutional over time, so any T works."""
+    logits (B, T, C). Fully convolutional over time, so any T works.
+
+    With frozen weights the blocks run through ``frozen_gmp`` (the same function as one autograd node);
+    ``fast_frozen = False`` turns that off (for comparisons)."""
+
+    fast_frozen: bool = True
 
     def __init__(self, parents, num_contacts: int, cfg: ModelConfig, normalizer: Normalizer):
         super().__init__()
@@ -30,7 +36,10 @@ class GlobalMotionPredictor(nn.Module):
     def forward(self, local: torch.Tensor) -> dict[str, torch.Tensor]:
         B, T, J, C = local.shape
         x = self.normalizer.normalize("local", local).reshape(B, T, J * C).transpose(1, 2)
-        y = pointwise(self.out, self.blocks(x)).transpose(1, 2)  # (B, T, 4 + C)
+        if self.fast_frozen and can_use_frozen_gmp(self, x):
+            y = frozen_gmp_forward(self, x).transpose(1, 2)
+        else:
+            y = pointwise(self.out, self.blocks(x)).transpose(1, 2)  # (B, T, 4 + C)
         return {
             "velocity": self.normalizer.denormalize("root_velocity", y[..., :3]),
             "height": self.normalizer.denormalize("root_height", y[..., 3:4]),

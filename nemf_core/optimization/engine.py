@@ -102,7 +102,7 @@ def optimize_latents(
     torch.manual_seed(cfg.seed)
     zl = z_local.detach().clone().requires_grad_(True)
     zg = z_global.detach().clone().requires_grad_(True)
-    opt = torch.optim.Adam([zl, zg], lr=cfg.lr)
+    opt = torch.optim.Adam([zl, zg], lr=cfg.lr, fused=True)  # one kernel per step, not one per operation
     milestones = sorted({max(1, round(cfg.iterations * k / 3)) for k in (1, 2)})
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=milestones, gamma=cfg.decay)
     losses: list[float] = []

@@ -27,6 +27,18 @@ def test_speed_times_whole_in_betweenings_in_both_precisions(tiny_checkpoint):
         assert float(row[1]) > 0 and float(row[2]) > 0 and row[3].strip().startswith("x")
 
 
+def test_speed_compares_the_frozen_paths_with_plain_autograd(tiny_checkpoint):
+    """--autograd-reference times the same in-betweening with the field and GMP as autograd graphs:
+    the same optimization, so the results agree to float rounding."""
+    args = ["bench", "speed", "--checkpoint", str(tiny_checkpoint), "--configs", "default", "--iterations", "1",
+            "--inbetween-frames", "20", "--repeats", "1", "--inbetween-iterations", "3", "--autograd-reference"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "autograd path (s)" in r.output
+    row = r.output.strip().splitlines()[-1].strip("|").split("|")
+    assert float(row[6]) > 0 and row[7].strip().startswith("x") and float(row[8]) < 0.01  # cm
+
+
 def test_speed_times_the_parts_of_an_iteration(tiny_checkpoint):
     args = ["bench", "speed", "--checkpoint", str(tiny_checkpoint), "--configs", "default", "--iterations", "1", "--parts-frames", "41"]
     r = runner.invoke(app, args)
