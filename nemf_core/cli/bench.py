@@ -134,11 +134,17 @@ def speed(
     if parts_frames:
         from nemf_core.bench.tto_speed import part_seconds
 
-        parts = part_seconds(base, parts_frames)
+        from nemf_core.bench.tto_speed import autograd_paths
+
+        rows = {"frozen paths": part_seconds(base, parts_frames)}
+        if autograd_reference:
+            with autograd_paths(base):
+                rows["autograd path"] = part_seconds(base, parts_frames)
         typer.echo(f"\nparts of one TTO iteration (forward and backward), batch 1, {parts_frames} frames, ms, median of 20")
-        typer.echo("| " + " | ".join(parts) + " |")
-        typer.echo("|---" * len(parts) + "|")
-        typer.echo("| " + " | ".join(f"{v:.1f}" for v in parts.values()) + " |")
+        typer.echo("| path | " + " | ".join(rows["frozen paths"]) + " |")
+        typer.echo("|---|" + "---|" * len(rows["frozen paths"]))
+        for path, parts in rows.items():
+            typer.echo(f"| {path} | " + " | ".join(f"{v:.1f}" for v in parts.values()) + " |")
     if inbetween_frames:
         from nemf_core.bench.tto_speed import inbetween_seconds
 

@@ -44,8 +44,18 @@ def test_speed_times_the_parts_of_an_iteration(tiny_checkpoint):
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
     head, _, values = r.output.strip().splitlines()[-3:]
-    assert [h.strip() for h in head.strip("|").split("|")] == ["field", "rotations", "kinematics", "features", "gmp"]
-    assert all(float(v) > 0 for v in values.strip("|").split("|"))
+    assert [h.strip() for h in head.strip("|").split("|")] == ["path", "field", "rotations", "kinematics", "features", "gmp"]
+    cells = values.strip("|").split("|")
+    assert cells[0].strip() == "frozen paths" and all(float(v) > 0 for v in cells[1:])
+
+
+def test_speed_parts_with_the_autograd_reference_add_its_row(tiny_checkpoint):
+    args = ["bench", "speed", "--checkpoint", str(tiny_checkpoint), "--configs", "default", "--iterations", "1", "--parts-frames", "20",
+            "--autograd-reference"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    rows = [line.strip("|").split("|")[0].strip() for line in r.output.strip().splitlines()[-2:]]
+    assert rows == ["frozen paths", "autograd path"]
 
 
 def test_train_speed_prints_clips_per_second(tiny_dataset):
