@@ -8,16 +8,11 @@ from __future__ import annotations
 import torch
 
 from nemf_core.checkpoint import NeMFModel
-from nemf_core.features import (
-    features_from_kinematics,
-    integrate_root_velocity,
-    local_features,
-    motion_from_tensors,
-    rotations_from_outputs,
-)
+from nemf_core.features import integrate_root_velocity, local_features, motion_from_tensors
 from nemf_core.kinematics import positions_from_global_rotations
 from nemf_core.model.field import clip_times
 from nemf_core.motion import Motion
+from nemf_core.tto_kinematics import decoded_rotations, gmp_features
 
 
 def _local_rotations(model: NeMFModel, z_local, z_global, t) -> torch.Tensor:
@@ -25,26 +20,31 @@ def _local_rotations(model: NeMFModel, z_local, z_global, t) -> torch.Tensor:
     return _rotations(model, z_local, z_global, t)[0]
 
 
-def _rotations(model: NeMFModel, z_local, z_global, t) -> tuple[torch.Tensor, torch.Tensor]:
-    """Decoded (local rotations, pelvis-frame global rotations), each (B, T, J, 3, 3), at times t (T,)."""
-    rot6, root6 = model.prior.decode(z_local, z_global, t)
-    return rotations_from_outputs(rot6, root6, model.skeleton.parents)
+def _rotations(model: NeMFModel, z_local, z_global, t, bf16: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Decoded (local rotations, pelvis-frame global rotations), each (B, T, J, 3, 3), at times t (T,)
+    (``rotations_from_outputs`` as one autograd node, ``tto_kinematics``); ``bf16`` runs the field
+    under bfloat16 autocast, the rotations are float32."""
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        rot6, root6 = model.prior.decode(z_local, z_global, t)
+    return decoded_rotations(rot6.float(), root6.float(), model.skeleton.parents)
 
 
 def _offsets(model: NeMFModel, like: torch.Tensor) -> torch.Tensor:
     return torch.as_tensor(model.skeleton.offsets, dtype=like.dtype, device=like.device)
 
 
-def _gmp_translation(model: NeMFModel, local_R: torch.Tensor, fps: float, start, kinematics=None) -> torch.Tensor:
+def _gmp_translation(model: NeMFModel, local_R: torch.Tensor, fps: float, start, kinematics=None, bf16: bool = False) -> torch.Tensor:
     """Root positions (B, T, 3) integrated from the GMP's output on local rotations (B, T, J, 3, 3);
-    ``kinematics``: their pelvis-frame (global rotations, positions) if already known."""
+    ``kinematics``: their pelvis-frame (global rotations, positions) if already known; ``bf16`` runs
+    the GMP (not its input features) under bfloat16 autocast."""
     sk = model.skeleton
     if kinematics is None:
         feats = local_features(local_R, _offsets(model, local_R), sk.parents, fps)
     else:
-        feats = features_from_kinematics(local_R, *kinematics, fps)
-    g = model.gmp(feats)
-    return integrate_root_velocity(g["velocity"], g["height"], fps, sk.up_axis, start)
+        feats = gmp_features(local_R, *kinematics, fps)  # features_from_kinematics as one autograd node
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        g = model.gmp(feats)
+    return integrate_root_velocity(g["velocity"].float(), g["height"].float(), fps, sk.up_axis, start)
 
 
 def decode_kinematics(
@@ -61,13 +61,10 @@ def decode_kinematics(
     ``bf16`` runs the field and the GMP under bfloat16 autocast; the kinematics stay float32."""
     n = frames or model.clip_length
     t = clip_times(n, model.clip_length, device=z_local.device)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        local_R, G = _rotations(model, z_local, z_global, t)
-    local_R, G = local_R.float(), G.float()
+    local_R, G = _rotations(model, z_local, z_global, t, bf16)
     P = positions_from_global_rotations(G, _offsets(model, G), model.skeleton.parents)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        root = _gmp_translation(model, local_R, model.fps, start, kinematics=(G, P))
-    return local_R, root.float(), G, P
+    root = _gmp_translation(model, local_R, model.fps, start, kinematics=(G, P), bf16=bf16)
+    return local_R, root, G, P
 
 
 def decode_tensors(

@@ -17,7 +17,7 @@ import torch
 
 from nemf_core.checkpoint import NeMFModel
 from nemf_core.optimization.targets import Targets
-from nemf_core.rotations import geodesic_distance
+from nemf_core.optimization.terms import TermWeights, energy_terms, term_weights
 from nemf_core.synthesis import decode_kinematics
 
 ProgressCallback = Callable[[int, int, float], None]
@@ -47,13 +47,6 @@ class OptimizationResult:
     losses: list[float] = field(default_factory=list)
 
 
-def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean over the batch of each clip's mean over its observed entries: x and mask (B, ...). Each clip
-    weighs its terms as it would alone, so a batch optimizes every clip as a batch of one would."""
-    dims = tuple(range(1, x.ndim))
-    return ((x * mask).sum(dims) / mask.sum(dims).clamp_min(1.0)).mean()
-
-
 def energy(
     model: NeMFModel,
     z_local: torch.Tensor,
@@ -61,10 +54,11 @@ def energy(
     targets: Targets,
     cfg: TTOConfig,
     target_kinematics: tuple[torch.Tensor, torch.Tensor] | None = None,
+    weights: TermWeights | None = None,
 ) -> torch.Tensor:
     """The TTO energy (a scalar) of latents against targets of T <= clip length frames (the field is
     rendered for those T frames only). ``target_kinematics``: the targets' pelvis-frame rotations and
-    positions, if already computed."""
+    positions, and ``weights``: ``term_weights(targets, cfg)``, if already computed."""
     local_R, root, G, P = decode_kinematics(
         model, z_local, z_global, start=targets.root_positions[:, 0], frames=targets.root_positions.shape[1], bf16=cfg.bf16
     )
@@ -72,17 +66,9 @@ def energy(
         offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
         target_kinematics = targets.pelvis_frame(offsets, model.skeleton.parents)
     G_t, P_t = target_kinematics
-    jm = targets.joint_mask
-    rot = _masked_mean(geodesic_distance(G[..., 1:, :, :], G_t[..., 1:, :, :]), jm[..., 1:])
-    ori = _masked_mean(geodesic_distance(local_R[..., 0, :, :], targets.local_rotmats[..., 0, :, :]), jm[..., 0])
-    pos_mask = jm[..., None].expand_as(P)
-    pos = _masked_mean((P - P_t).abs(), pos_mask)
-    trans = _masked_mean((root - targets.root_positions).abs(), targets.root_mask[..., None].expand_as(root))
-    total = cfg.lambda_rot * rot + cfg.lambda_ori * ori + cfg.lambda_pos * pos + cfg.lambda_trans * trans
-    if cfg.lambda_local:
-        local = _masked_mean(geodesic_distance(local_R[..., 1:, :, :], targets.local_rotmats[..., 1:, :, :]), jm[..., 1:])
-        total = total + cfg.lambda_local * local
-    return total
+    if weights is None:
+        weights = term_weights(targets, cfg)
+    return energy_terms(G, local_R, P, root, G_t, targets.local_rotmats, P_t, targets.root_positions, weights)
 
 
 def optimize_latents(
@@ -107,10 +93,11 @@ def optimize_latents(
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=milestones, gamma=cfg.decay)
     losses: list[float] = []
     kin = targets.pelvis_frame(torch.as_tensor(model.skeleton.offsets, dtype=torch.float32), model.skeleton.parents)
+    weights = term_weights(targets, cfg)
     for it in range(cfg.iterations):
         if should_stop is not None and should_stop():
             return OptimizationResult(zl.detach(), zg.detach(), it, True, losses)
-        loss = energy(model, zl, zg, targets, cfg, kin)
+        loss = energy(model, zl, zg, targets, cfg, kin, weights)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
