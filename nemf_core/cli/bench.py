@@ -134,13 +134,21 @@ def speed(
     if parts_frames:
         from nemf_core.bench.tto_speed import part_seconds
 
+        from contextlib import nullcontext
+
         from nemf_core.bench.tto_speed import autograd_paths
 
-        rows = {"frozen paths": part_seconds(base, parts_frames)}
-        if autograd_reference:
-            with autograd_paths(base):
-                rows["autograd path"] = part_seconds(base, parts_frames)
-        typer.echo(f"\nparts of one TTO iteration (forward and backward), batch 1, {parts_frames} frames, ms, median of 20")
+        import statistics
+
+        paths = ["frozen paths"] + (["autograd path"] if autograd_reference else [])
+        rounds: dict[str, list[dict[str, float]]] = {p: [] for p in paths}
+        for _ in range(5):  # the paths alternate, so a slow spell of the machine hits both
+            for path in paths:
+                with autograd_paths(base) if path == "autograd path" else nullcontext():
+                    rounds[path].append(part_seconds(base, parts_frames))
+        rows = {p: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for p, rs in rounds.items()}
+        typer.echo(f"\nparts of one TTO iteration (forward and backward), batch 1, {parts_frames} frames, ms, "
+                   "median over 5 alternating rounds of the median of 20")
         typer.echo("| path | " + " | ".join(rows["frozen paths"]) + " |")
         typer.echo("|---|" + "---|" * len(rows["frozen paths"]))
         for path, parts in rows.items():
