@@ -51,9 +51,20 @@ class FrozenWeights:
     global_b: torch.Tensor
 
 
-def weights_key(field) -> tuple:
-    """Identifies the current values of the field's parameters (storage and in-place version)."""
-    return tuple((p.data_ptr(), p._version) for p in field.parameters())
+def weights_key(module) -> tuple:
+    """Identifies the current values of a module's parameters (storage and in-place version): a cache
+    of weight copies built under one key is stale under another."""
+    return tuple((p.data_ptr(), p._version) for p in module.parameters())
+
+
+def runs_frozen(module, weight: torch.Tensor, *inputs: torch.Tensor) -> bool:
+    """Whether a frozen-weight path gives what autograd would for ``module``: no parameter trains, no
+    autocast, inputs of ``weight``'s dtype and device."""
+    if torch.is_autocast_enabled("cpu") or torch.is_autocast_enabled("cuda"):
+        return False
+    if any(x.dtype != weight.dtype or x.device != weight.device for x in inputs):
+        return False
+    return not any(p.requires_grad for p in module.parameters())
 
 
 def frozen_weights(field) -> FrozenWeights:
@@ -157,10 +168,5 @@ def frozen_field_forward(field, enc: torch.Tensor, z_local: torch.Tensor, z_glob
 
 def can_use_frozen(field, z_local: torch.Tensor, z_global: torch.Tensor) -> bool:
     """Whether ``frozen_field_forward`` computes what the autograd path would, with the gradients it
-    would: no parameter trains, no autocast, float latents of the weights' dtype on their device."""
-    weight = field.global_head.weight
-    if torch.is_autocast_enabled("cpu") or torch.is_autocast_enabled("cuda"):
-        return False
-    if z_local.dtype != weight.dtype or z_global.dtype != weight.dtype or z_local.device != weight.device:
-        return False
-    return not any(p.requires_grad for p in field.parameters())
+    would (``runs_frozen``)."""
+    return runs_frozen(field, field.global_head.weight, z_local, z_global)

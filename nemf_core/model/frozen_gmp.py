@@ -25,6 +25,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from nemf_core.model.frozen_field import runs_frozen, weights_key
+
 
 @dataclass
 class FrozenConv:
@@ -212,7 +214,7 @@ def frozen_gmp(gmp) -> FrozenGMP:
     """The GMP's cached ``FrozenGMP``, rebuilt if a parameter was replaced or changed in place."""
     from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual
 
-    key = tuple((p.data_ptr(), p._version) for p in gmp.parameters())
+    key = weights_key(gmp)
     cached = getattr(gmp, "_frozen", None)
     if cached is not None and cached.key == key:
         return cached
@@ -262,11 +264,7 @@ def can_use_frozen_gmp(gmp, x: torch.Tensor) -> bool:
     """Whether the frozen path computes what the autograd path would, with the gradients it would."""
     from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual
 
-    if torch.is_autocast_enabled("cpu") or torch.is_autocast_enabled("cuda"):
-        return False
-    if x.dtype != gmp.out.weight.dtype or x.device != gmp.out.weight.device:
-        return False
-    if any(p.requires_grad for p in gmp.parameters()):
+    if not runs_frozen(gmp, gmp.out.weight, x):
         return False
     for b in gmp.blocks:
         if isinstance(b, SkeletonResidual):
