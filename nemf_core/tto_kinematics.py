@@ -14,8 +14,7 @@ from functools import lru_cache
 
 import torch
 
-SIXD_EPS = 1e-8
-"""The norm floor of ``rotations.sixd_to_matrix``."""
+from nemf_core.rotations.sixd import SIXD_EPS
 
 
 @lru_cache(maxsize=64)

@@ -15,9 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from nemf_core.optimization.targets import Targets
-
-GEODESIC_EPS = 1e-6
-"""The clamp of ``rotations.geodesic_distance``: cosines are kept in [-1 + eps, 1 - eps]."""
+from nemf_core.rotations.vectors import GEODESIC_EPS
 
 
 @dataclass(frozen=True)

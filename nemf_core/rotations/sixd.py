@@ -10,7 +10,11 @@ def matrix_to_sixd(R: torch.Tensor) -> torch.Tensor:
     return R[..., :2, :].reshape(*R.shape[:-2], 6)
 
 
-def sixd_to_matrix(d6: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+SIXD_EPS = 1e-8
+"""The default norm floor of ``sixd_to_matrix``."""
+
+
+def sixd_to_matrix(d6: torch.Tensor, eps: float = SIXD_EPS) -> torch.Tensor:
     """6D (..., 6) -> rotation matrices (..., 3, 3) by Gram-Schmidt on the two rows.
 
     Differentiable; any 6D vector whose halves are not parallel gives a proper rotation.

@@ -25,7 +25,11 @@ def skew_to_vector(W: torch.Tensor) -> torch.Tensor:
     )
 
 
-def geodesic_distance(R1: torch.Tensor, R2: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+GEODESIC_EPS = 1e-6
+"""The default clamp of ``geodesic_distance``: cosines are kept in [-1 + eps, 1 - eps]."""
+
+
+def geodesic_distance(R1: torch.Tensor, R2: torch.Tensor, eps: float = GEODESIC_EPS) -> torch.Tensor:
     """Angle in radians (...,) of R1 @ R2^T, for rotation matrices (..., 3, 3).
 
     ``acos((tr(R1 R2^T) - 1) / 2)`` with the argument clamped to ``[-1 + eps, 1 - eps]`` so that the
