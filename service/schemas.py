@@ -122,7 +122,22 @@ class ReconstructQuery(RequestModel):
 
 class InbetweenRequest(RequestModel):
     keyframes: KeyframeDocument = Field(..., description="a keyframe document (README: Keyframe JSON)")
-    iterations: int = Field(DEFAULT_ITERATIONS, ge=ITERATIONS_MIN)
+    iterations: int | None = Field(
+        None,
+        ge=ITERATIONS_MIN,
+        description="test-time optimization steps (default: the model's; the bundled model's keyframe "
+        f"encoder needs few, a model without one {DEFAULT_ITERATIONS})",
+    )
+    start: Literal["auto", "encoder", "slerp"] = Field(
+        "auto",
+        description="where the optimization starts: the keyframe encoder's latents (auto, where the model "
+        "has one) or the prior's encoding of the SLERP fill (slerp, the paper's start)",
+    )
+    foot_lock: bool = Field(
+        False,
+        description="after the optimization, pin feet that the model predicts planted (two-bone IK); "
+        "given keyframe values are kept exactly",
+    )
 
 
 class SampleRequest(RequestModel):

@@ -47,6 +47,8 @@ class Settings(BaseSettings):
     max_frames: int = Field(128, ge=1)
     # reconstruction takes longer motions in overlapping windows (one batched optimization of all windows)
     max_reconstruct_frames: int = Field(512, ge=1)
+    # in-betweening likewise takes keyframes longer than a clip, in overlapping windows
+    max_inbetween_frames: int = Field(512, ge=1)
     max_keyframes: int = Field(128, ge=1)
     max_iterations: int = Field(MAX_ITERATIONS, ge=0)  # the core's documented limit
     # queued in-betweenings of one length and iteration count that a worker runs in one optimization

@@ -7,12 +7,19 @@ and one target frame; only the transition is scored (L2Q, L2P, NPSS on global jo
 
 NeMF protocol: the split's 128-frame clips with a centred gap (clip mode) or keyframes every k frames
 plus the last (keyframe mode); errors on the missing frames only.
+
+Methods are given as specs (:func:`parse_method`): ``Interp``, ``Zero-Vel``, or a NeMF variant as
+comma-separated ``key=value`` pairs (start, iterations, contact, lock, checkpoint, label), so that one run
+compares many variants on the same windows.
 """
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -27,18 +34,21 @@ from nemf_apps.bench.metrics import (
 )
 from nemf_core.data.dataset import DatasetFolder
 from nemf_core.features.representation import pelvis_frame_kinematics
-from nemf_core.model.checkpoint import NeMFModel
+from nemf_core.model.checkpoint import DEFAULT_CHECKPOINT, NeMFModel
+from nemf_core.motion.fill import brackets, fill_points, fill_quats
 from nemf_core.motion.kinematics import forward_kinematics
 from nemf_core.motion.ops import heading_angles, up_index, yaw_matrix
 from nemf_core.optimization import TTOConfig
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
-from nemf_core.tasks.inbetween import inbetween_tensors
-from nemf_core.tasks.keyframe_fill import brackets, fill_points, fill_quats
+from nemf_core.tasks.inbetween import STARTS, default_iterations, inbetween_tensors
 
 WINDOW, OFFSET, CONTEXT = 65, 40, 10
 """LAFAN1 protocol: window length and spacing (frames), and context frames."""
 
 METHODS = ("Zero-Vel", "Interp", "NeMF")
+"""The methods compared when none are given: the baselines and NeMF at the model's defaults."""
+BASELINES = ("Zero-Vel", "Interp")
+GROUND_TRUTH = "Ground truth"
 
 Completion = Callable[
     [torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]
@@ -134,20 +144,234 @@ def interpolation(quats, root, rotation_mask, root_mask):
 
 
 def nemf_completion(
-    model: NeMFModel, config: TTOConfig, batch_size: int = 64, progress: Callable[[int], None] | None = None
+    model: NeMFModel,
+    config: TTOConfig,
+    batch_size: int = 64,
+    progress: Callable[[int], None] | None = None,
+    start: str = "auto",
+    foot_lock: bool = False,
 ) -> Completion:
-    """NeMF in-betweening (test-time optimization of ``config.iterations``) in batches of ``batch_size``."""
+    """NeMF in-betweening (test-time optimization of ``config.iterations`` from ``start``, one of STARTS,
+    then a foot lock where ``foot_lock``) in batches of ``batch_size``."""
+    extra = {"foot_lock": True} if foot_lock else {}  # passed only when asked for
 
     def complete(quats, root, rotation_mask, root_mask):
         outs = []
         for i in range(0, quats.shape[0], batch_size):
             s = slice(i, i + batch_size)
-            outs.append(inbetween_tensors(model, quats[s], root[s], rotation_mask[s], root_mask[s], config))
+            outs.append(
+                inbetween_tensors(
+                    model, quats[s], root[s], rotation_mask[s], root_mask[s], config, start=start, **extra
+                )
+            )
             if progress is not None:
                 progress(min(i + batch_size, quats.shape[0]))
         return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
 
     return complete
+
+
+# ---------------------------------------------------------------- method specs
+
+SPEC_KEYS = ("start", "iterations", "contact", "lock", "checkpoint", "label")
+"""The keys of a NeMF variant's spec."""
+
+
+class MethodSpecError(ValueError):
+    """A method spec that cannot be read or used; the message names the spec and the key."""
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One method as given: a baseline (``kind`` "Zero-Vel" or "Interp") or a NeMF variant. None: not
+    given (the command's default)."""
+
+    text: str
+    kind: str = "NeMF"
+    start: str | None = None
+    iterations: int | None = None
+    contact: float = 0.0
+    lock: bool = False
+    checkpoint: Path | None = None
+    label: str | None = None
+
+
+def parse_method(text: str) -> MethodSpec:
+    """A method spec: ``Interp``, ``Zero-Vel``, ``NeMF`` (the defaults), or comma-separated ``key=value``
+    pairs of a NeMF variant, keys :data:`SPEC_KEYS`: ``start=auto|encoder|slerp``, ``iterations=N``,
+    ``contact=W`` (TTOConfig.lambda_contact), ``lock=0|1`` (foot lock after the optimization),
+    ``checkpoint=PATH``, ``label=TEXT``. MethodSpecError names the spec and the bad key."""
+    spec = text.strip()
+    for name in (*BASELINES, "NeMF"):
+        if spec.lower() == name.lower():
+            return MethodSpec(text, kind=name)
+    if not spec:
+        raise MethodSpecError("empty method spec: give Interp, Zero-Vel, NeMF or key=value pairs")
+    values: dict = {}
+    for item in spec.split(","):
+        key, sep, value = (part.strip() for part in item.partition("="))
+        if not sep:
+            raise MethodSpecError(
+                f"method {text!r}: {item.strip()!r} is not key=value (keys: {', '.join(SPEC_KEYS)}; "
+                "or the whole spec Interp, Zero-Vel or NeMF)"
+            )
+        if key not in SPEC_KEYS:
+            raise MethodSpecError(f"method {text!r}: unknown key {key!r} (keys: {', '.join(SPEC_KEYS)})")
+        if key in values:
+            raise MethodSpecError(f"method {text!r}: key {key!r} is given twice")
+        values[key] = _spec_value(text, key, value)
+    return MethodSpec(text, **values)
+
+
+def _spec_value(text: str, key: str, value: str):
+    def bad(expected: str) -> MethodSpecError:
+        return MethodSpecError(f"method {text!r}: {key}={value!r}, expected {expected}")
+
+    if key == "start":
+        if value not in STARTS:
+            raise bad(" or ".join(STARTS))
+        return value
+    if key == "iterations":
+        try:
+            n = int(value)
+        except ValueError:
+            raise bad("a whole number >= 0") from None
+        if n < 0:
+            raise bad("a whole number >= 0")
+        return n
+    if key == "contact":
+        try:
+            w = float(value)
+        except ValueError:
+            raise bad("a number >= 0") from None
+        if not (math.isfinite(w) and w >= 0):
+            raise bad("a number >= 0")
+        return w
+    if key == "lock":
+        if value not in ("0", "1"):
+            raise bad("0 or 1")
+        return value == "1"
+    if not value:
+        raise bad("a non-empty value")
+    return Path(value) if key == "checkpoint" else value
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A method ready to run: its label, and for NeMF the model, TTO settings, start and foot lock."""
+
+    label: str
+    spec: MethodSpec
+    model: NeMFModel | None = None
+    config: TTOConfig | None = None
+    start: str = "auto"
+    lock: bool = False
+    checkpoint: Path | None = None
+    """The checkpoint file where not the command's default (None: the default)."""
+
+    @property
+    def is_nemf(self) -> bool:
+        return self.model is not None
+
+    def describe(self) -> str:
+        """The variant's settings as a spec (``start=...,iterations=...`` and what differs from the defaults)."""
+        if not self.is_nemf:
+            return self.label
+        assert self.config is not None
+        parts = [f"start={self.start}", f"iterations={self.config.iterations}"]
+        if self.config.lambda_contact:
+            parts.append(f"contact={self.config.lambda_contact:g}")
+        if self.lock:
+            parts.append("lock=1")
+        if self.checkpoint is not None:
+            parts.append(f"checkpoint={self.checkpoint}")
+        return ",".join(parts)
+
+
+def checkpoint_key(path: Path | None) -> Path:
+    """The file a checkpoint option names (None: the bundled model), resolved: the cache key of a model."""
+    return Path(path if path is not None else DEFAULT_CHECKPOINT).expanduser().resolve()
+
+
+def resolve_methods(
+    specs: Sequence[MethodSpec],
+    load: Callable[[Path | None], NeMFModel],
+    checkpoint: Path | None = None,
+    iterations: int | None = None,
+    bf16: bool = False,
+) -> list[Variant]:
+    """The variants of ``specs``: each NeMF variant's model is ``load(path)`` of its checkpoint (else the
+    command's ``checkpoint``, None: the bundled model), once per file; its iterations the spec's, else
+    ``iterations``, else the model's :func:`default_iterations`; its label the spec's, else one built from
+    the keys given (``NeMF slerp+600``, ``+contact``, ``+lock``, the checkpoint's stem where not the
+    default). MethodSpecError for a start the checkpoint cannot give, or two methods with one label."""
+    models: dict[Path, NeMFModel] = {}
+    default_key = checkpoint_key(checkpoint)
+
+    def model_of(path: Path | None) -> NeMFModel:
+        key = checkpoint_key(path)
+        if key not in models:
+            models[key] = load(path)
+        return models[key]
+
+    out: list[Variant] = []
+    for spec in specs:
+        if spec.kind != "NeMF":
+            out.append(Variant(spec.label or spec.kind, spec))
+            continue
+        own = spec.checkpoint is not None and checkpoint_key(spec.checkpoint) != default_key
+        model = model_of(spec.checkpoint if own else checkpoint)
+        start = spec.start or "auto"
+        if start == "encoder" and model.keyframe_encoder is None:
+            name = checkpoint_key(spec.checkpoint if own else checkpoint).name
+            raise MethodSpecError(f"method {spec.text!r}: start=encoder, but {name} has no keyframe encoder")
+        n = spec.iterations if spec.iterations is not None else iterations
+        n = default_iterations(model) if n is None else n
+        cfg = replace(TTOConfig(), iterations=n, bf16=bf16, lambda_contact=spec.contact)
+        label = spec.label
+        if label is None:
+            label = "NeMF"
+            if spec.start is not None or spec.iterations is not None:
+                label += f" {start}+{n}"
+            if spec.contact:
+                label += "+contact" if spec.contact == 1 else f"+contact{spec.contact:g}"
+            if spec.lock:
+                label += "+lock"
+            if own:
+                label += f" ({spec.checkpoint.stem})"
+        out.append(Variant(label, spec, model, cfg, start, spec.lock, spec.checkpoint if own else None))
+    seen: dict[str, str] = {GROUND_TRUTH: "the ground-truth rows"}
+    for v in out:
+        if v.label in seen:
+            raise MethodSpecError(
+                f"method {v.spec.text!r}: its label {v.label!r} is taken by {seen[v.label]}; give label=..."
+            )
+        seen[v.label] = f"method {v.spec.text!r}"
+    return out
+
+
+def completions(
+    variants: Sequence[Variant],
+    batch_size: int = 64,
+    progress: Callable[[str, int], None] | None = None,
+) -> dict[str, Completion]:
+    """label -> completion of each variant; ``progress(label, windows done)`` after each NeMF batch."""
+    out: dict[str, Completion] = {}
+    for v in variants:
+        if not v.is_nemf:
+            out[v.label] = zero_velocity if v.spec.kind == "Zero-Vel" else interpolation
+            continue
+        assert v.model is not None and v.config is not None
+        report = None if progress is None else (lambda k, label=v.label: progress(label, k))
+        out[v.label] = nemf_completion(v.model, v.config, batch_size, report, v.start, v.lock)
+    return out
+
+
+def _timed(complete: Completion, *args) -> tuple[tuple[torch.Tensor, torch.Tensor], float]:
+    """The completion's output and its wall-clock seconds."""
+    t0 = time.perf_counter()
+    out = complete(*args)
+    return out, time.perf_counter() - t0
 
 
 # ---------------------------------------------------------------- LAFAN1 protocol
@@ -161,6 +385,13 @@ def lafan_masks(T: int, J: int, n: int, B: int) -> tuple[torch.Tensor, torch.Ten
     return observed[None, :, None].expand(B, T, J).clone(), observed[None].expand(B, T).clone()
 
 
+def transition_frames(T: int, n: int) -> torch.Tensor:
+    """(T,) the n transition frames of a LAFAN1 window (after the context, before the target)."""
+    missing = torch.zeros(T, dtype=torch.bool)
+    missing[CONTEXT : CONTEXT + n] = True
+    return missing
+
+
 def lafan_scores(
     model: NeMFModel,
     pred: tuple[torch.Tensor, torch.Tensor],
@@ -169,7 +400,8 @@ def lafan_scores(
     std: torch.Tensor,
 ) -> dict[str, float]:
     """L2Q, L2P and NPSS of the n transition frames (quaternion signs made continuous over the whole
-    clip first, separately for prediction and truth)."""
+    clip first, separately for prediction and truth), and the prediction's foot skating (cm/frame) over
+    the transition, as in :func:`nemf_scores`."""
     Gp, Pp = global_joints(model, *pred)
     Gt, Pt = global_joints(model, *true)
     qp, qt = continuous_quats(Gp), continuous_quats(Gt)
@@ -178,6 +410,7 @@ def lafan_scores(
         "L2Q": float(l2_per_frame(qp[:, s], qt[:, s]).mean()),
         "L2P": float(l2_per_frame(Pp[:, s] / std, Pt[:, s] / std).mean()),
         "NPSS": float(npss(qp[:, s].flatten(2), qt[:, s].flatten(2))),
+        "foot_skating_cm": skating(model, Pp, transition_frames(Pp.shape[1], n)),
     }
 
 
@@ -186,26 +419,37 @@ def benchmark_lafan(
     windows: Windows,
     std: torch.Tensor,
     methods: dict[str, Completion],
-    transitions: Sequence[int] = (5, 15, 30),
+    transitions: Sequence[int] = (5, 15, 30, 45),
 ) -> list[dict]:
-    """Rows {protocol, transition, method, L2Q, L2P, NPSS, windows} for every transition length and method."""
+    """Rows {protocol, transition, method, windows, L2Q, L2P, NPSS, foot_skating_cm, seconds} for every
+    transition length and method (``seconds``: the method's wall-clock seconds over all the windows
+    divided by their number), and a "Ground truth" row per transition with only its foot skating."""
     rows = []
     B, _, J = windows.quats.shape[:3]
     for n in transitions:
         T = CONTEXT + n + 1
         true = (windows.quats[:, :T], windows.root[:, :T])
         rot_mask, root_mask = lafan_masks(T, J, n, B)
+        base = {"protocol": "lafan1", "transition": n}
         for name, complete in methods.items():
-            pred = complete(true[0], true[1], rot_mask, root_mask)
+            pred, seconds = _timed(complete, true[0], true[1], rot_mask, root_mask)
             rows.append(
                 {
-                    "protocol": "lafan1",
-                    "transition": n,
+                    **base,
                     "method": name,
                     "windows": B,
                     **lafan_scores(model, pred, true, n, std),
+                    "seconds": seconds / B,
                 }
             )
+        rows.append(
+            {
+                **base,
+                "method": GROUND_TRUTH,
+                "windows": B,
+                "foot_skating_cm": truth_skating(model, true, transition_frames(T, n)),
+            }
+        )
     return rows
 
 
@@ -236,32 +480,35 @@ def nemf_scores(model: NeMFModel, pred, true, missing: torch.Tensor) -> dict[str
     _, Pp = pelvis_frame_kinematics(Rp, offsets, sk.parents)
     _, Pt = pelvis_frame_kinematics(Rt, offsets, sk.parents)
     m = missing
-    steps = m[1:] | m[:-1]
     _, Wp = forward_kinematics(Rp, pred[1], offsets, sk.parents)
-    feet, H = foot_indices(sk, model.profile), model.profile.contact_heights
     return {
         "rotation_deg": float(geodesic_deg(Rp[:, m, 1:], Rt[:, m, 1:]).mean()),
         "position_cm": float(100 * (Pp[:, m] - Pt[:, m]).norm(dim=-1).mean()),
         "orientation_deg": float(geodesic_deg(Rp[:, m, 0], Rt[:, m, 0]).mean()),
         "translation_cm": float(100 * (pred[1][:, m] - true[1][:, m]).norm(dim=-1).mean()),
-        "foot_skating_cm": float(foot_skating(Wp, feet, H, sk.up_axis, steps.expand(Wp.shape[0], -1)).mean()),
+        "foot_skating_cm": skating(model, Wp, m),
     }
+
+
+def skating(model: NeMFModel, positions: torch.Tensor, missing: torch.Tensor) -> float:
+    """Mean foot skating (cm/frame) of world joint positions (B, T, J, 3) over the frame steps into,
+    within and out of the ``missing`` (T,) frames."""
+    sk = model.skeleton
+    steps = missing[1:] | missing[:-1]
+    return float(
+        foot_skating(
+            positions,
+            foot_indices(sk, model.profile),
+            model.profile.contact_heights,
+            sk.up_axis,
+            steps.expand(positions.shape[0], -1),
+        ).mean()
+    )
 
 
 def truth_skating(model: NeMFModel, true, missing: torch.Tensor) -> float:
     """Foot skating (cm/frame) of the ground truth over the same frames, for reference."""
-    sk = model.skeleton
-    _, W = global_joints(model, *true)
-    steps = missing[1:] | missing[:-1]
-    return float(
-        foot_skating(
-            W,
-            foot_indices(sk, model.profile),
-            model.profile.contact_heights,
-            sk.up_axis,
-            steps.expand(W.shape[0], -1),
-        ).mean()
-    )
+    return skating(model, global_joints(model, *true)[1], missing)
 
 
 def benchmark_nemf_protocol(
@@ -271,8 +518,9 @@ def benchmark_nemf_protocol(
     gaps: Sequence[int] = (10, 20, 30),
     keyframe_steps: Sequence[int] = (5, 10, 15, 20),
 ) -> list[dict]:
-    """Rows {protocol, mode, size, method, errors..., clips} for every gap, keyframe spacing and method
-    (and a "Ground truth" row with only its foot skating)."""
+    """Rows {protocol, mode, size, method, errors..., seconds, clips} for every gap, keyframe spacing and
+    method (``seconds`` per clip, as in :func:`benchmark_lafan`; and a "Ground truth" row with only its
+    foot skating)."""
     rows = []
     B, T, J = clips.quats.shape[:3]
     true = (clips.quats, clips.root)
@@ -284,10 +532,17 @@ def benchmark_nemf_protocol(
             root_mask = observed[None].expand(B, T).clone()
             base = {"protocol": "nemf", "mode": mode, "size": size, "clips": B}
             for name, complete in methods.items():
-                pred = complete(true[0], true[1], rot_mask, root_mask)
-                rows.append({**base, "method": name, **nemf_scores(model, pred, true, missing)})
+                pred, seconds = _timed(complete, true[0], true[1], rot_mask, root_mask)
+                rows.append(
+                    {
+                        **base,
+                        "method": name,
+                        **nemf_scores(model, pred, true, missing),
+                        "seconds": seconds / B,
+                    }
+                )
             rows.append(
-                {**base, "method": "Ground truth", "foot_skating_cm": truth_skating(model, true, missing)}
+                {**base, "method": GROUND_TRUTH, "foot_skating_cm": truth_skating(model, true, missing)}
             )
     return rows
 
@@ -302,15 +557,15 @@ def split_clips(dataset: DatasetFolder, split: str) -> Windows:
 
 
 def methods_for(
-    model: NeMFModel, iterations: int, batch_size: int = 64, bf16: bool = False, progress=None
+    model: NeMFModel, iterations: int | None = None, batch_size: int = 64, bf16: bool = False, progress=None
 ) -> dict[str, Completion]:
-    """The three methods compared: Zero-Vel, Interp, and NeMF with ``iterations`` of TTO."""
-    cfg = replace(TTOConfig(), iterations=iterations, bf16=bf16)
-    return {
-        "Zero-Vel": zero_velocity,
-        "Interp": interpolation,
-        "NeMF": nemf_completion(model, cfg, batch_size, progress),
-    }
+    """The default methods (:data:`METHODS`): Zero-Vel, Interp, and NeMF with ``iterations`` of TTO
+    (None: the model's :func:`default_iterations`)."""
+    variants = resolve_methods(
+        [parse_method(m) for m in METHODS], lambda _: model, iterations=iterations, bf16=bf16
+    )
+    report = None if progress is None else (lambda _, k: progress(k))
+    return completions(variants, batch_size, report)
 
 
 # ---------------------------------------------------------------- output
@@ -329,43 +584,70 @@ def write_csv(rows: list[dict], path) -> None:
         w.writerows(rows)
 
 
+def _seconds(s: float) -> str:
+    return f"{s:.3g}"
+
+
+def _labels(rows: list[dict]) -> list[str]:
+    """The methods of ``rows`` in the order they first appear, the ground truth last."""
+    names = list(dict.fromkeys(r["method"] for r in rows if r["method"] != GROUND_TRUTH))
+    return names + ([GROUND_TRUTH] if any(r["method"] == GROUND_TRUTH for r in rows) else [])
+
+
 def format_tables(rows: list[dict], split: str, setup: str) -> list[str]:
-    """Markdown tables: LAFAN1 metrics by transition with NeMF / Interp ratios; NeMF-protocol errors."""
+    """Markdown tables: LAFAN1 metrics, foot skating and seconds by transition, one row per method, then
+    each NeMF variant's L2Q and L2P over Interp's; NeMF-protocol errors and seconds by mode and method."""
     out: list[str] = []
     lafan = [r for r in rows if r["protocol"] == "lafan1"]
     if lafan:
         ns = sorted({r["transition"] for r in lafan})
         by = {(r["method"], r["transition"]): r for r in lafan}
+        names = _labels(lafan)
+        columns = [("L2Q", "L2Q", ".3f"), ("L2P", "L2P", ".3f"), ("NPSS", "NPSS", ".4f")]
+        columns += [("foot_skating_cm", "skating", ".3f"), ("seconds", "s", "")]
         out += [f"LAFAN1 protocol, {lafan[0]['windows']} {split} windows of {WINDOW} frames, {setup}", ""]
-        head = " | ".join(f"{m} {n}" for m in ("L2Q", "L2P", "NPSS") for n in ns)
-        out += [f"| method | {head} |", "|---" * (1 + 3 * len(ns)) + "|"]
-        names = [m for m in METHODS if (m, ns[0]) in by]
+        head = " | ".join(f"{title} {n}" for _, title, _ in columns for n in ns)
+        out += [f"| method | {head} |", "|---" * (1 + len(columns) * len(ns)) + "|"]
         for name in names:
-            cells = [
-                f"{by[name, n][m]:.4f}" if m == "NPSS" else f"{by[name, n][m]:.3f}"
-                for m in ("L2Q", "L2P", "NPSS")
-                for n in ns
-            ]
+            cells = []
+            for key, _, fmt in columns:
+                for n in ns:
+                    v = by.get((name, n), {}).get(key)
+                    cells.append("" if v is None else _seconds(v) if key == "seconds" else format(v, fmt))
             out.append(f"| {name} | " + " | ".join(cells) + " |")
-        if "NeMF" in names and "Interp" in names:
-            cells = [
-                f"x{by['NeMF', n][m] / by['Interp', n][m]:.2f}" for m in ("L2Q", "L2P", "NPSS") for n in ns
-            ]
-            out.append("| NeMF / Interp | " + " | ".join(cells) + " |")
-        out.append("")
+        out += [
+            "",
+            "L2Q, L2P, NPSS and skating (foot skating, cm/frame) over the transition frames; "
+            "s: wall-clock seconds per in-betweening",
+            "",
+        ]
+        variants = [n for n in names if n not in (*BASELINES, GROUND_TRUTH)]
+        if variants and "Interp" in names:
+            out += ["LAFAN1 protocol, each NeMF variant's error over Interp's (below x1.00: better)", ""]
+            head = " | ".join(f"{m} {n}" for m in ("L2Q", "L2P") for n in ns)
+            out += [f"| method / Interp | {head} |", "|---" * (1 + 2 * len(ns)) + "|"]
+            for name in variants:
+                cells = []
+                for m in ("L2Q", "L2P"):
+                    for n in ns:
+                        a, b = by.get((name, n), {}).get(m), by.get(("Interp", n), {}).get(m)
+                        cells.append(f"x{a / b:.2f}" if a is not None and b else "")
+                out.append(f"| {name} | " + " | ".join(cells) + " |")
+            out.append("")
     nemf = [r for r in rows if r["protocol"] == "nemf"]
     if nemf:
         out += [f"NeMF protocol, {nemf[0]['clips']} {split} clips, errors on the missing frames, {setup}", ""]
         out += [
-            "| mode | method | rotation (deg) | position (cm) | root orientation (deg) | translation (cm) | foot skating (cm/frame) |",
-            "|---|---|---|---|---|---|---|",
+            "| mode | method | rotation (deg) | position (cm) | root orientation (deg) | translation (cm) | foot skating (cm/frame) | s per in-betweening |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in nemf:
             mode = f"gap {r['size']}" if r["mode"] == "gap" else f"keyframes every {r['size']}"
-            if r["method"] == "Ground truth":
-                out.append(f"| {mode} | ground truth | | | | | {r['foot_skating_cm']:.3f} |")
+            if r["method"] == GROUND_TRUTH:
+                out.append(f"| {mode} | ground truth | | | | | {r['foot_skating_cm']:.3f} | |")
             else:
                 out.append(
-                    f"| {mode} | {r['method']} | {r['rotation_deg']:.2f} | {r['position_cm']:.2f} | {r['orientation_deg']:.2f} | {r['translation_cm']:.2f} | {r['foot_skating_cm']:.3f} |"
+                    f"| {mode} | {r['method']} | {r['rotation_deg']:.2f} | {r['position_cm']:.2f} | {r['orientation_deg']:.2f} "
+                    f"| {r['translation_cm']:.2f} | {r['foot_skating_cm']:.3f} | {_seconds(r['seconds'])} |"
                 )
     return out

@@ -283,6 +283,25 @@ def _ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x.strip()]
 
 
+def _method_specs(texts: list[str] | None) -> list:
+    """The parsed ``--method`` specs (none: the default methods); typer.BadParameter for a bad one."""
+    from nemf_apps.bench.inbetween import METHODS, MethodSpecError, parse_method
+
+    try:
+        return [parse_method(t) for t in texts or METHODS]
+    except MethodSpecError as e:
+        raise typer.BadParameter(str(e), param_hint="--method") from None
+
+
+METHOD_HELP = (
+    "a method, repeatable (default: Zero-Vel, Interp, NeMF): Interp, Zero-Vel, NeMF, or a NeMF variant as "
+    "comma-separated key=value pairs: start=auto|encoder|slerp, iterations=N (default: --iterations), "
+    "contact=W (foot-contact weight, default 0), lock=0|1 (foot lock after the TTO), checkpoint=PATH "
+    "(default: --checkpoint), label=TEXT; e.g. --method start=slerp,iterations=600 --method "
+    "start=encoder,iterations=50,contact=1"
+)
+
+
 @app.command()
 def inbetween(
     data: DataOpt = Path("cache/bandai"),
@@ -291,7 +310,7 @@ def inbetween(
         str, typer.Option(help="the split scored (train windows give the L2P normalization)")
     ] = "test",
     protocols: Annotated[str, typer.Option(help="comma-separated: lafan1, nemf")] = "lafan1,nemf",
-    transitions: Annotated[str, typer.Option(help="LAFAN1 transition lengths (frames)")] = "5,15,30",
+    transitions: Annotated[str, typer.Option(help="LAFAN1 transition lengths (frames)")] = "5,15,30,45",
     gaps: Annotated[str, typer.Option(help="NeMF protocol: centred gap lengths (frames)")] = "10,20,30",
     keyframe_steps: Annotated[
         str, typer.Option(help="NeMF protocol: keyframe spacings (frames)")
@@ -299,7 +318,14 @@ def inbetween(
     limit: Annotated[
         int | None, typer.Option(min=1, help="at most N windows (and N clips), evenly spaced over the split")
     ] = None,
-    iterations: Annotated[int, typer.Option(min=0, help="TTO iterations of NeMF")] = DEFAULT_ITERATIONS,
+    method: Annotated[list[str] | None, typer.Option("--method", metavar="SPEC", help=METHOD_HELP)] = None,
+    iterations: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="TTO iterations of the NeMF variants that give none (default: each model's own in-betweening count)",
+        ),
+    ] = None,
     batch_size: Annotated[int, typer.Option(min=1, help="windows optimized together")] = 64,
     bf16: Annotated[bool, typer.Option(help="bfloat16 autocast in the TTO")] = False,
     threads: Annotated[
@@ -308,8 +334,9 @@ def inbetween(
     csv: Annotated[Path | None, typer.Option(help="also write every row to this CSV file")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON rows instead of tables")] = False,
 ) -> None:
-    """In-betweening: LAFAN1 protocol (L2Q, L2P, NPSS) and NeMF protocol (errors on missing frames) for
-    NeMF, Interp and Zero-Vel on the same windows (docs/benchmarks.md sections 1 and 2)."""
+    """In-betweening: LAFAN1 protocol (L2Q, L2P, NPSS, foot skating, seconds) and NeMF protocol (errors on
+    missing frames) for NeMF variants, Interp and Zero-Vel on the same windows (docs/benchmarks.md
+    sections 1 and 2). The NeMF protocol leaves Zero-Vel out unless --method names it."""
     import sys
     import time
 
@@ -319,22 +346,39 @@ def inbetween(
     from nemf_core.data.dataset import DatasetFolder
     from nemf_core.model.checkpoint import load_checkpoint
 
-    if threads:
-        torch.set_num_threads(threads)
-    model = load_checkpoint(checkpoint)
-    ds = DatasetFolder(data)
-    model.check_skeleton(ds.skeleton)
+    specs = _method_specs(method)
     wanted = {p.strip() for p in protocols.split(",")}
     if unknown := wanted - {"lafan1", "nemf"}:
         raise typer.BadParameter(f"unknown protocol(s) {sorted(unknown)}", param_hint="--protocols")
+    if threads:
+        torch.set_num_threads(threads)
+    ds = DatasetFolder(data)
+
+    def load(path: Path | None, hint: str = "--method"):
+        if path is not None and not path.is_file():
+            raise typer.BadParameter(f"no checkpoint file {str(path)!r}", param_hint=hint)
+        m = load_checkpoint(path)
+        m.check_skeleton(ds.skeleton)
+        return m
+
+    model = load(checkpoint, "--checkpoint")
+    default = bench.checkpoint_key(checkpoint)
+    try:  # each checkpoint loaded once (resolve_methods caches by file)
+        variants = bench.resolve_methods(
+            specs,
+            lambda path: model if bench.checkpoint_key(path) == default else load(path),
+            checkpoint,
+            iterations,
+            bf16,
+        )
+    except bench.MethodSpecError as e:
+        raise typer.BadParameter(str(e), param_hint="--method") from None
     started = time.perf_counter()
 
     def log(msg: str) -> None:
         print(f"[{time.perf_counter() - started:7.1f} s] {msg}", file=sys.stderr, flush=True)
 
-    methods = bench.methods_for(
-        model, iterations, batch_size, bf16, progress=lambda k: log(f"  NeMF {k} done")
-    )
+    methods = bench.completions(variants, batch_size, progress=lambda label, k: log(f"  {label} {k} done"))
     rows: list[dict] = []
     if "lafan1" in wanted:
         windows = bench.lafan_windows(model, (m for _, m in ds.motions(split)))
@@ -348,15 +392,25 @@ def inbetween(
         total = len(clips)
         clips = clips.subset(limit)
         log(f"NeMF protocol: {len(clips)} of {total} {split} clips")
-        nemf_methods = {k: v for k, v in methods.items() if k != "Zero-Vel"}
+        nemf_methods = methods if method else {k: v for k, v in methods.items() if k != "Zero-Vel"}
         rows += bench.benchmark_nemf_protocol(model, clips, nemf_methods, _ints(gaps), _ints(keyframe_steps))
     log("done")
+    described = {v.label: v.describe() for v in variants if v.is_nemf}
+    for r in rows:
+        if r["method"] in described:
+            r["spec"] = described[r["method"]]
     if csv is not None:
         bench.write_csv(rows, csv)
     if as_json:
         typer.echo(json.dumps(rows))
         return
-    setup = f"{iterations} TTO iterations{' (bf16)' if bf16 else ''}, {'model ' + str(checkpoint) if checkpoint else 'bundled model'}"
+    setup = "; ".join(
+        [
+            f"batches of {batch_size}, {torch.get_num_threads()} threads, {'bf16' if bf16 else 'fp32'} TTO, "
+            f"{'model ' + str(checkpoint) if checkpoint else 'bundled model'}",
+            *(f"{label}: {d}" for label, d in described.items()),
+        ]
+    )
     for line in bench.format_tables(rows, split, setup):
         typer.echo(line)
 

@@ -107,26 +107,47 @@ def inbetween(
     ],
     dst: Annotated[Path, typer.Argument(help="output motion (.bvh or .json)", dir_okay=False)],
     iterations: Annotated[
-        int, typer.Option(min=0, help=f"test-time optimization steps, at most {MAX_ITERATIONS}")
-    ] = DEFAULT_ITERATIONS,
+        int | None,
+        typer.Option(
+            min=0,
+            help=f"test-time optimization steps, at most {MAX_ITERATIONS} (default: the model's; "
+            f"{DEFAULT_ITERATIONS} for a model without a keyframe encoder)",
+        ),
+    ] = None,
+    start: Annotated[
+        str,
+        typer.Option(
+            help="where the optimization starts: auto (the keyframe encoder where the model has one), "
+            "encoder, or slerp (the prior's encoding of the SLERP fill)"
+        ),
+    ] = "auto",
+    foot_lock: Annotated[
+        bool, typer.Option("--foot-lock/--no-foot-lock", help="pin planted feet afterwards (two-bone IK)")
+    ] = False,
     checkpoint: CheckpointOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
-    """Fill the frames between keyframes with motion from the prior; the keyframes come back exactly."""
+    """Fill the frames between keyframes with motion from the prior; the keyframes come back exactly.
+    Keyframes longer than the model's clip run in overlapping windows."""
     with user_errors():
         check_request(dst, iterations)
         use_threads(threads)
         from nemf_core.io import keyframes as kfio
         from nemf_core.model.checkpoint import load_checkpoint
+        from nemf_core.tasks.inbetween import default_iterations, uses_encoder
         from nemf_core.tasks.inbetween import inbetween as run
 
         model = load_checkpoint(checkpoint)
-        kf = kfio.load(keyframes, model.skeleton, max_length=model.clip_length, fps=model.fps)
-        with progress_bar(iterations) as progress:
-            out = run(model, kf, iterations=iterations, callback=progress)
+        uses_encoder(model, start)  # an unknown start, or encoder without one, fails before any work
+        n = default_iterations(model) if iterations is None else iterations
+        kf = kfio.load(keyframes, model.skeleton, fps=model.fps)  # longer than a clip: in windows
+        with progress_bar(n) as progress:
+            out = run(model, kf, iterations=n, callback=progress, start=start, foot_lock=foot_lock)
         save_result(out, dst)
     typer.echo(
-        f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes, {iterations} iterations"
+        f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes, {n} iterations"
+        + (" from the keyframe encoder" if uses_encoder(model, start) else " from the SLERP fill")
+        + (", feet locked" if foot_lock else "")
     )
 
 

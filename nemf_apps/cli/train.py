@@ -27,6 +27,19 @@ MinutesOpt = Annotated[float | None, typer.Option(help="stop after this many min
 SeedOpt = Annotated[int | None, typer.Option(help="random seed (default: the config's)")]
 ThreadsOpt = Annotated[int | None, typer.Option(help="torch CPU threads")]
 LrOpt = Annotated[float | None, typer.Option(help="learning rate (default: the config's)")]
+MirrorOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--mirror/--no-mirror", help="add every clip's left/right mirror image (default: the config's)"
+    ),
+]
+InitOpt = Annotated[
+    Path | None,
+    typer.Option("--init", help="start a new run from this checkpoint's weights (fine-tuning)", exists=True),
+]
+PatienceOpt = Annotated[
+    int | None, typer.Option(help="stop after this many epochs without a better validation loss")
+]
 SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="override a model config field, e.g. --set decoder_width=256 (JSON values)"),
@@ -47,7 +60,24 @@ def _model_config(name: str, overrides: list[str] | None):
     return ModelConfig.from_dict(cfg)
 
 
-def _run(kind, config, data, out, epochs, bf16, device, max_minutes, seed, threads, lr, overrides) -> None:
+def _run(
+    kind,
+    config,
+    data,
+    out,
+    epochs,
+    bf16,
+    device,
+    max_minutes,
+    seed,
+    threads,
+    lr,
+    overrides,
+    mirror=None,
+    init=None,
+    patience=None,
+    base=None,
+) -> None:
     import torch
 
     from nemf_core.model.config import TRAIN_CONFIGS
@@ -56,7 +86,8 @@ def _run(kind, config, data, out, epochs, bf16, device, max_minutes, seed, threa
     if threads:
         torch.set_num_threads(threads)
     tcfg = TRAIN_CONFIGS[config]
-    changes = {k: v for k, v in dict(epochs=epochs, bf16=bf16, seed=seed, lr=lr).items() if v is not None}
+    changes = dict(epochs=epochs, bf16=bf16, seed=seed, lr=lr, mirror=mirror, patience=patience)
+    changes = {k: v for k, v in changes.items() if v is not None}
     tcfg = replace(tcfg, **changes)
     with user_errors():
         summary = train(
@@ -68,9 +99,12 @@ def _run(kind, config, data, out, epochs, bf16, device, max_minutes, seed, threa
                 tcfg,
                 device=device,
                 max_minutes=max_minutes,
+                init=init,
+                base=base,
             )
         )
-    typer.echo(json.dumps({k: summary[k] for k in ("kind", "resumed_from", "epochs_done", "best_val")}))
+    keys = ("kind", "resumed_from", "epochs_done", "best_val", "stopped")
+    typer.echo(json.dumps({k: summary[k] for k in keys if k in summary}))
 
 
 @app.command()
@@ -86,9 +120,28 @@ def prior(
     threads: ThreadsOpt = None,
     lr: LrOpt = None,
     overrides: SetOpt = None,
+    mirror: MirrorOpt = None,
+    init: InitOpt = None,
+    patience: PatienceOpt = None,
 ) -> None:
     """Train the VAE (encoders and motion field)."""
-    _run("prior", config, data, out, epochs, bf16, device, max_minutes, seed, threads, lr, overrides)
+    _run(
+        "prior",
+        config,
+        data,
+        out,
+        epochs,
+        bf16,
+        device,
+        max_minutes,
+        seed,
+        threads,
+        lr,
+        overrides,
+        mirror,
+        init,
+        patience,
+    )
 
 
 @app.command()
@@ -104,9 +157,71 @@ def gmp(
     threads: ThreadsOpt = None,
     lr: LrOpt = None,
     overrides: SetOpt = None,
+    mirror: MirrorOpt = None,
+    init: InitOpt = None,
+    patience: PatienceOpt = None,
 ) -> None:
     """Train the global motion predictor (root velocity, height, contacts from local motion)."""
-    _run("gmp", config, data, out, epochs, bf16, device, max_minutes, seed, threads, lr, overrides)
+    _run(
+        "gmp",
+        config,
+        data,
+        out,
+        epochs,
+        bf16,
+        device,
+        max_minutes,
+        seed,
+        threads,
+        lr,
+        overrides,
+        mirror,
+        init,
+        patience,
+    )
+
+
+@app.command("keyframe-encoder")
+def keyframe_encoder(
+    base: Annotated[
+        Path,
+        typer.Option(help="checkpoint (prior and GMP) the encoder is for; they stay frozen", exists=True),
+    ],
+    config: ConfigOpt = "default",
+    data: DataOpt = Path("cache/bandai"),
+    out: OutOpt = Path("runs/keyframe_encoder"),
+    epochs: EpochsOpt = None,
+    bf16: Bf16Opt = None,
+    device: DeviceOpt = "cpu",
+    max_minutes: MinutesOpt = None,
+    seed: SeedOpt = None,
+    threads: ThreadsOpt = None,
+    lr: LrOpt = None,
+    overrides: SetOpt = None,
+    mirror: MirrorOpt = None,
+    init: InitOpt = None,
+    patience: PatienceOpt = None,
+) -> None:
+    """Train the keyframe encoder (amortized in-betweening) for a trained checkpoint; OUT/best.safetensors
+    holds the checkpoint with the encoder."""
+    _run(
+        "keyframe_encoder",
+        config,
+        data,
+        out,
+        epochs,
+        bf16,
+        device,
+        max_minutes,
+        seed,
+        threads,
+        lr,
+        overrides,
+        mirror,
+        init,
+        patience,
+        base,
+    )
 
 
 @app.command()
@@ -117,12 +232,19 @@ def bundle(
     half: Annotated[
         bool, typer.Option("--half/--full", help="store weights as float16 (half the size)")
     ] = False,
+    keyframe_encoder_ckpt: Annotated[
+        Path | None,
+        typer.Option("--keyframe-encoder", help="best.safetensors of a keyframe-encoder run", exists=True),
+    ] = None,
 ) -> None:
-    """Combine a prior and a GMP trained on the same dataset into one checkpoint."""
+    """Combine a prior and a GMP trained on the same dataset (and a keyframe encoder trained for them)
+    into one checkpoint."""
     from nemf_core.model.checkpoint import bundle_checkpoints
 
     with user_errors():
-        path = bundle_checkpoints(prior_ckpt, gmp_ckpt, out, half=half)
+        path = bundle_checkpoints(
+            prior_ckpt, gmp_ckpt, out, half=half, keyframe_encoder_path=keyframe_encoder_ckpt
+        )
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 

@@ -3,7 +3,7 @@
 The metadata (``nemf`` key of the safetensors header) holds the model config, the skeleton (names,
 parents, offsets), the skeleton profile, normalization statistics, fps, clip length, training data
 provenance and license, validation metrics and the commit that trained it. Weights are stored under
-``prior.`` and ``gmp.``; a file may hold either part or both. Loading reads tensors and JSON only:
+``prior.``, ``gmp.`` and, optionally, ``keyframe_encoder.``; a file may hold any of the parts. Loading reads tensors and JSON only:
 nothing is unpickled.
 """
 
@@ -23,6 +23,7 @@ from nemf_core.errors import CheckpointError, SkeletonMismatchError
 from nemf_core.features.channels import feature_shapes
 from nemf_core.model.config import ModelConfig
 from nemf_core.model.gmp import GlobalMotionPredictor
+from nemf_core.model.keyframe_encoder import KeyframeEncoder
 from nemf_core.model.normalizer import STAT_NAMES, Normalizer
 from nemf_core.model.prior import NeMFPrior
 from nemf_core.motion.profile import SkeletonProfile
@@ -31,6 +32,9 @@ from nemf_core.motion.skeleton import Skeleton
 FORMAT = "nemf-checkpoint"
 VERSION = 1
 PARTS = ("prior", "gmp")
+"""The parts every task needs; a checkpoint without them is loaded only for what it has."""
+OPTIONAL_PARTS = ("keyframe_encoder",)
+"""Loaded where present: the keyframe encoder (in-betweening starts from its latents)."""
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.safetensors"
 
 
@@ -45,6 +49,7 @@ class NeMFModel:
     prior: NeMFPrior | None
     gmp: GlobalMotionPredictor | None
     metadata: dict
+    keyframe_encoder: KeyframeEncoder | None = None
 
     @property
     def fps(self) -> float:
@@ -102,14 +107,19 @@ def git_commit(repo: Path | None = None) -> str:
 
 
 def save_checkpoint(
-    path: str | Path, metadata: dict, prior: NeMFPrior | None = None, gmp: GlobalMotionPredictor | None = None
+    path: str | Path,
+    metadata: dict,
+    prior: NeMFPrior | None = None,
+    gmp: GlobalMotionPredictor | None = None,
+    keyframe_encoder: KeyframeEncoder | None = None,
 ) -> Path:
     """Write weights of the given parts and ``metadata`` (which must hold config, skeleton, profile, stats)."""
     for key in ("config", "skeleton", "profile", "stats"):
         if key not in metadata:
             raise CheckpointError(f"checkpoint metadata needs {key!r}")
     tensors = {}
-    for name, module in (("prior", prior), ("gmp", gmp)):
+    parts = (("prior", prior), ("gmp", gmp), ("keyframe_encoder", keyframe_encoder))
+    for name, module in parts:
         if module is not None:
             for k, v in module.state_dict().items():
                 tensors[f"{name}.{k}"] = v.detach().to("cpu").contiguous().clone()
@@ -117,7 +127,7 @@ def save_checkpoint(
         **metadata,
         "format": FORMAT,
         "version": VERSION,
-        "parts": [p for p, m in (("prior", prior), ("gmp", gmp)) if m is not None],
+        "parts": [p for p, m in parts if m is not None],
     }
     return write_safetensors(path, tensors, meta)
 
@@ -167,13 +177,26 @@ def load_checkpoint(
     normalizer, prior, gmp = build_networks(config, skeleton, profile, stats)
     tensors = load_file(str(path), device=device)
     loaded = {}
-    for name, module in (("prior", prior), ("gmp", gmp)):
+    modules = [("prior", prior), ("gmp", gmp)]
+    if "keyframe_encoder" in meta["parts"] and "prior" in parts:
+        modules.append(("keyframe_encoder", KeyframeEncoder(skeleton.parents, config)))
+        parts = (*parts, "keyframe_encoder")
+    for name, module in modules:
         if name in parts:
             state = {k[len(name) + 1 :]: v.float() for k, v in tensors.items() if k.startswith(name + ".")}
             module.load_state_dict(state)
             module.to(device).eval().requires_grad_(False)
             loaded[name] = module
-    return NeMFModel(config, skeleton, profile, normalizer, loaded.get("prior"), loaded.get("gmp"), meta)
+    return NeMFModel(
+        config,
+        skeleton,
+        profile,
+        normalizer,
+        loaded.get("prior"),
+        loaded.get("gmp"),
+        meta,
+        loaded.get("keyframe_encoder"),
+    )
 
 
 def stats_to_json(stats: dict[str, np.ndarray]) -> dict[str, list]:
@@ -185,10 +208,16 @@ def stats_to_json(stats: dict[str, np.ndarray]) -> dict[str, list]:
 
 
 def bundle_checkpoints(
-    prior_path: str | Path, gmp_path: str | Path, out: str | Path, half: bool = False
+    prior_path: str | Path,
+    gmp_path: str | Path,
+    out: str | Path,
+    half: bool = False,
+    keyframe_encoder_path: str | Path | None = None,
 ) -> Path:
     """One checkpoint with the prior of one file and the GMP of another, which must share skeleton,
-    statistics and config (except the GMP's own sizes, ``gmp_*``, taken from the GMP's file); metadata merges their training configs and metrics. ``half`` stores network
+    statistics and config (except the GMP's own sizes, ``gmp_*``, taken from the GMP's file); metadata merges their training configs and metrics.
+    ``keyframe_encoder_path``: a checkpoint whose keyframe encoder joins the bundle (it must have been
+    trained on this prior: its file's prior weights must equal the bundle's). ``half`` stores network
     weights as float16 (half the size; they are loaded back into float32), normalization buffers as float32."""
     a, b = read_metadata(prior_path), read_metadata(gmp_path)
     if "prior" not in a["parts"] or "gmp" not in b["parts"]:
@@ -214,14 +243,32 @@ def bundle_checkpoints(
     }
     tensors = {k: v for k, v in load_file(str(prior_path)).items() if k.startswith("prior.")}
     tensors.update({k: v for k, v in load_file(str(gmp_path)).items() if k.startswith("gmp.")})
+    parts = list(PARTS)
+    if keyframe_encoder_path is not None:
+        c = read_metadata(keyframe_encoder_path)
+        if "keyframe_encoder" not in c["parts"]:
+            raise CheckpointError(f"{keyframe_encoder_path} has no keyframe encoder")
+        enc = load_file(str(keyframe_encoder_path))
+        for k, v in tensors.items():
+            if k.startswith("prior.") and not torch.allclose(enc[k].float(), v.float(), atol=1e-3):
+                raise CheckpointError(f"{keyframe_encoder_path}: its encoder was trained on another prior")
+        tensors.update({k: v for k, v in enc.items() if k.startswith("keyframe_encoder.")})
+        meta["metrics"] = {
+            **meta["metrics"],
+            **{k: v for k, v in c["metrics"].items() if k == "keyframe_encoder"},
+        }
+        meta["train_config"] = {
+            **meta["train_config"],
+            **{k: v for k, v in c["train_config"].items() if k == "keyframe_encoder"},
+        }
+        meta["inbetween"] = c.get("inbetween", {})
+        parts.append("keyframe_encoder")
     if half:
         tensors = {
             k: v.half() if v.is_floating_point() and ".normalizer." not in k else v
             for k, v in tensors.items()
         }
-    meta.update(
-        format=FORMAT, version=VERSION, parts=list(PARTS), weights_dtype="float16" if half else "float32"
-    )
+    meta.update(format=FORMAT, version=VERSION, parts=parts, weights_dtype="float16" if half else "float32")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_file(tensors, str(out), metadata={"nemf": json.dumps(meta)})

@@ -84,6 +84,10 @@ class TrainConfig:
     gmp_lambda_contact: float = 0.5
     bf16: bool = False
     seed: int = 0
+    mirror: bool = False
+    """Train on every clip and its left/right mirror image (``training.data.mirrored_clips``)."""
+    patience: int | None = None
+    """Stop after this many epochs without a better validation loss (None: run all epochs)."""
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -42,6 +42,13 @@ def _gmp_translation(
     """Root positions (B, T, 3) integrated from the GMP's output on local rotations (B, T, J, 3, 3);
     ``kinematics``: their pelvis-frame (global rotations, positions) if already known; ``bf16`` runs
     the GMP (not its input features) under bfloat16 autocast."""
+    return _gmp_outputs(model, local_R, fps, start, kinematics, bf16)[0]
+
+
+def _gmp_outputs(
+    model: NeMFModel, local_R: torch.Tensor, fps: float, start, kinematics=None, bf16: bool = False
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(root positions (B, T, 3), contact logits (B, T, C)) of :func:`_gmp_translation`."""
     sk = model.skeleton
     if kinematics is None:
         feats = local_features(local_R, _offsets(model, local_R), sk.parents, fps)
@@ -49,7 +56,8 @@ def _gmp_translation(
         feats = gmp_features(local_R, *kinematics, fps)  # features_from_kinematics as one autograd node
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         g = model.gmp(feats)
-    return integrate_root_velocity(g["velocity"].float(), g["height"].float(), fps, sk.up_axis, start)
+    path = integrate_root_velocity(g["velocity"].float(), g["height"].float(), fps, sk.up_axis, start)
+    return path, g["contact_logits"].float()
 
 
 def decode_kinematics(
@@ -59,17 +67,19 @@ def decode_kinematics(
     start: torch.Tensor | None = None,
     frames: int | None = None,
     bf16: bool = False,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    contacts: bool = False,
+) -> tuple[torch.Tensor, ...]:
     """``decode_tensors`` at the model's rate, also returning the pelvis-frame global rotations
     (B, T, J, 3, 3) and joint positions (B, T, J, 3) (m) it computes on the way: (local rotations, root
     positions, global rotations, positions), float32, each computed once (what the TTO energy needs).
-    ``bf16`` runs the field and the GMP under bfloat16 autocast; the kinematics stay float32."""
+    ``bf16`` runs the field and the GMP under bfloat16 autocast; the kinematics stay float32.
+    ``contacts`` also returns the GMP's contact logits (B, T, C), fifth."""
     n = frames or model.clip_length
     t = clip_times(n, model.clip_length, device=z_local.device)
     local_R, G = _rotations(model, z_local, z_global, t, bf16)
     P = positions_from_global_rotations(G, _offsets(model, G), model.skeleton.parents)
-    root = _gmp_translation(model, local_R, model.fps, start, kinematics=(G, P), bf16=bf16)
-    return local_R, root, G, P
+    root, logits = _gmp_outputs(model, local_R, model.fps, start, kinematics=(G, P), bf16=bf16)
+    return (local_R, root, G, P, logits) if contacts else (local_R, root, G, P)
 
 
 def decode_tensors(

@@ -11,11 +11,13 @@ from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual
 
 
 class LocalEncoder(nn.Module):
-    """Normalized local features (B, T, J, 15) -> mean and log-variance of z_l, each (B, z_local)."""
+    """Normalized local features (B, T, J, 15) -> mean and log-variance of z_l, each (B, z_local).
+    ``in_channels`` per joint other than 15 makes the same network for other inputs (the keyframe
+    encoder's, ``model.keyframe_encoder``)."""
 
-    def __init__(self, parents, cfg: ModelConfig):
+    def __init__(self, parents, cfg: ModelConfig, in_channels: int = LOCAL_CHANNELS):
         super().__init__()
-        blocks, c_in, par = [], LOCAL_CHANNELS, tuple(parents)
+        blocks, c_in, par = [], in_channels, tuple(parents)
         for c_out in cfg.encoder_channels:
             block = SkeletonResidual(
                 par, c_in, c_out, cfg.encoder_kernel, 2, cfg.neighbour_distance, pool=True
@@ -39,11 +41,12 @@ class LocalEncoder(nn.Module):
 
 
 class RootEncoder(nn.Module):
-    """Normalized root orientation (B, T, 6) -> mean and log-variance of z_g, each (B, z_global)."""
+    """Normalized root orientation (B, T, 6) -> mean and log-variance of z_g, each (B, z_global)
+    (``in_channels`` other than 6: the same network for other inputs)."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig, in_channels: int = 6):
         super().__init__()
-        chans = (6, *cfg.root_encoder_channels)
+        chans = (in_channels, *cfg.root_encoder_channels)
         self.blocks = nn.Sequential(
             *[ConvResidual(a, b, cfg.encoder_kernel, down=True) for a, b in zip(chans[:-1], chans[1:])]
         )
@@ -53,5 +56,5 @@ class RootEncoder(nn.Module):
         )
 
     def forward(self, root_orientation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.blocks(root_orientation.transpose(1, 2)).flatten(1)  # (B, 6, T) -> (B, C * T')
+        h = self.blocks(root_orientation.transpose(1, 2)).flatten(1)  # (B, C_in, T) -> (B, C * T')
         return self.head(h).chunk(2, dim=-1)

@@ -29,6 +29,7 @@ from nemf_core.model.decoding import decode_kinematics
 from nemf_core.model.fused import field as fused_field
 from nemf_core.model.fused import gmp as fused_gmp
 from nemf_core.model.fused.terms import TermWeights, clip_terms, energy_terms, term_weights
+from nemf_core.optimization.contact import contact_clip_terms
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
 from nemf_core.optimization.targets import Targets
 
@@ -50,6 +51,9 @@ class TTOConfig:
     lambda_pos: float = 10.0
     lambda_trans: float = 1.0
     lambda_local: float = 0.0
+    lambda_contact: float = 0.0
+    """Weight of the foot-contact term (``optimization.contact``): horizontal foot speed (m/s) where the
+    GMP predicts contact. 0 leaves it out (and the GMP's contact head unused)."""
     bf16: bool = False
     seed: int = 0
     # Each clip of a batch gets, bit for bit, the result it gets alone (``decodes_clipwise``). False lets
@@ -96,7 +100,8 @@ def energy(
     rendered for those T frames only): the mean of the clips' energies. ``target_kinematics``: the
     targets' pelvis-frame rotations and positions, and ``weights``: ``term_weights(targets, cfg)`` (or
     summing weights, for the sum), if already computed."""
-    return energy_terms(*energy_inputs(model, z_local, z_global, targets, cfg, target_kinematics, weights))
+    inputs = energy_inputs(model, z_local, z_global, targets, cfg, target_kinematics, weights)
+    return _total(model, cfg, inputs, clip_mean=weights.clip_mean if weights is not None else True)
 
 
 def energy_inputs(
@@ -109,23 +114,53 @@ def energy_inputs(
     weights: TermWeights | None = None,
 ) -> tuple:
     """The arguments of ``energy_terms`` (and ``clip_terms``) for :func:`energy`: the latents' decoded
-    kinematics, the targets' and the weights, decoded once (clip by clip where :func:`decodes_clipwise`)."""
+    kinematics, the targets' and the weights, decoded once (clip by clip where :func:`decodes_clipwise`);
+    with ``cfg.lambda_contact``, the GMP's contact logits (B, T, C) follow as a tenth item."""
     start, frames = targets.root_positions[:, 0], targets.root_positions.shape[1]
+    contacts = bool(cfg.lambda_contact)
     if decodes_clipwise(model, z_local, z_global, frames, cfg):
         clips = [
-            decode_kinematics(model, zl, zg, s, frames, cfg.bf16)
+            decode_kinematics(model, zl, zg, s, frames, cfg.bf16, contacts)
             for zl, zg, s in zip(z_local.split(1), z_global.split(1), start.split(1))
         ]
-        local_R, root, G, P = (torch.cat(part) for part in zip(*clips))
+        decoded = [torch.cat(part) for part in zip(*clips)]
     else:
-        local_R, root, G, P = decode_kinematics(model, z_local, z_global, start, frames, cfg.bf16)
+        decoded = list(decode_kinematics(model, z_local, z_global, start, frames, cfg.bf16, contacts))
+    local_R, root, G, P = decoded[:4]
     if target_kinematics is None:
         offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
         target_kinematics = targets.pelvis_frame(offsets, model.skeleton.parents)
     G_t, P_t = target_kinematics
     if weights is None:
         weights = term_weights(targets, cfg)
-    return G, local_R, P, root, G_t, targets.local_rotmats, P_t, targets.root_positions, weights
+    inputs = (G, local_R, P, root, G_t, targets.local_rotmats, P_t, targets.root_positions, weights)
+    return (*inputs, decoded[4]) if contacts else inputs
+
+
+def _contact_terms(model: NeMFModel, cfg: TTOConfig, inputs: tuple) -> torch.Tensor:
+    """Each clip's contact term (B,) from :func:`energy_inputs`' output (zeros without the term)."""
+    if len(inputs) < 10:
+        return inputs[3].new_zeros(inputs[3].shape[0])
+    G, local_R, P, root = inputs[:4]
+    sk = model.skeleton
+    feet = [sk.index(n) for n in model.profile.contact_joints]
+    return contact_clip_terms(local_R, root, P, inputs[9], feet, sk.up_axis, model.fps, cfg.lambda_contact)
+
+
+def _total(model: NeMFModel, cfg: TTOConfig, inputs: tuple, clip_mean: bool) -> torch.Tensor:
+    """The energy of :func:`energy_inputs`' output: the fused terms plus the contact term, whose clip
+    values are summed, or averaged where the weights average (``clip_mean``)."""
+    total = energy_terms(*inputs[:9])
+    if len(inputs) < 10:
+        return total
+    c = _contact_terms(model, cfg, inputs)
+    return total + (c.mean() if clip_mean else c.sum())
+
+
+def clip_energies(model: NeMFModel, cfg: TTOConfig, inputs: tuple) -> torch.Tensor:
+    """Each clip's own energy (B,), without gradient (``clip_terms`` plus its contact term)."""
+    with torch.no_grad():
+        return clip_terms(*inputs[:9]) + _contact_terms(model, cfg, inputs)
 
 
 def decodes_clipwise(
@@ -185,7 +220,7 @@ def optimize_latents(
         if should_stop is not None and should_stop():
             return OptimizationResult(zl.detach(), zg.detach(), it, True, losses)
         inputs = energy_inputs(model, zl, zg, targets, cfg, kin, weights)
-        total = energy_terms(*inputs)
+        total = _total(model, cfg, inputs, clip_mean=False)
         opt.zero_grad(set_to_none=True)
         total.backward()
         opt.step()
@@ -194,5 +229,5 @@ def optimize_latents(
         if callback is not None:
             callback(it + 1, cfg.iterations, losses[-1])
         if clip_callback is not None:
-            clip_callback(it + 1, cfg.iterations, clip_terms(*inputs).tolist())
+            clip_callback(it + 1, cfg.iterations, clip_energies(model, cfg, inputs).tolist())
     return OptimizationResult(zl.detach(), zg.detach(), cfg.iterations, False, losses)

@@ -112,16 +112,3 @@ def encode(model: NeMFModel, local_R: torch.Tensor, root: torch.Tensor) -> tuple
     with torch.no_grad():
         clips = [model.prior.encode(*f) for f in zip(feats.local.split(1), feats.root_orientation.split(1))]
     return torch.cat([c[0] for c in clips]), torch.cat([c[2] for c in clips])  # the means of z_l, z_g
-
-
-def mean_pose(model: NeMFModel) -> np.ndarray:
-    """(J, 4) local quaternions of the training data's mean pose (from the normalization statistics of
-    the pelvis-frame 6D rotations), the root unrotated: a neutral fill for joints nobody specified."""
-    from nemf_core.features.channels import ROTATION
-    from nemf_core.features.representation import local_rotations_from_global
-    from nemf_core.rotations import sixd_to_matrix
-
-    mean = model.normalizer.local_mean[:, ROTATION].double()
-    G = sixd_to_matrix(mean)
-    G[0] = torch.eye(3, dtype=G.dtype)
-    return matrix_to_quat(local_rotations_from_global(G, model.skeleton.parents)).numpy()

@@ -2,7 +2,9 @@
 
 1. Fill every frame by SLERP of each joint's given rotations and LERP of the given root positions
    (held before the first and after the last; joints never given take the training data's mean pose).
-2. Encode that fill as the initial latents, and optimize them against the keyframes only.
+2. Start from latents: the keyframe encoder's, from the fill and the masks of what is given, where the
+   checkpoint has one (``start="auto"``), else the prior's encoding of the fill (the paper's start,
+   ``start="slerp"``); optimize them against the keyframes only.
 3. Decode, then restore every given keyframe value exactly: the residual at each keyframe is spread
    over the frames to the neighbouring keyframes with smoothstep weights, so nothing pops.
 """
@@ -15,35 +17,44 @@ from nemf_core.errors import TaskInputError
 from nemf_core.io.keyframes import Keyframes
 from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.model.decoding import decode_tensors
+from nemf_core.model.fill import slerp_fill_tensors
+from nemf_core.model.keyframe_encoder import keyframe_latents
+from nemf_core.motion.fill import restore_points, restore_quats
 from nemf_core.motion.motion import Motion
-from nemf_core.motion.ops import face_forward_tensors, up_index
+from nemf_core.motion.ops import face_forward_tensors
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ClipProgressCallback, ProgressCallback, task_config
+from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
-from nemf_core.tasks.common import encode, mean_pose, pad_to_clip
-from nemf_core.tasks.keyframe_fill import fill_points, fill_quats, restore_points, restore_quats
+from nemf_core.tasks.common import encode, pad_to_clip
 from nemf_core.tasks.lengths import check_keyframe_lengths
 
+STARTS = ("auto", "encoder", "slerp")
+"""Where the optimization starts: ``encoder`` (the keyframe encoder's latents), ``slerp`` (the prior's
+encoding of the SLERP/LERP fill) or ``auto`` (the encoder where the checkpoint has one)."""
 
-def slerp_fill_tensors(
-    model: NeMFModel,
-    quats: torch.Tensor,
-    root: torch.Tensor,
-    rotation_mask: torch.Tensor,
-    root_mask: torch.Tensor,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The paper's initialization, batched: per-joint SLERP and root LERP between the observed values.
 
-    quats (B, T, J, 4) local wxyz, root (B, T, 3) metres, valid where rotation_mask (B, T, J) and
-    root_mask (B, T) are true. Joints never observed take the training data's mean pose; a clip whose
-    root is never observed stands at the origin at the training data's mean root height.
-    """
-    q = fill_quats(quats, rotation_mask, default=torch.from_numpy(mean_pose(model)))
-    p = fill_points(root, root_mask)
-    stand = torch.zeros(3, dtype=root.dtype)
-    stand[up_index(model.skeleton.up_axis)] = float(model.normalizer.root_height_mean)
-    p = torch.where(root_mask.any(-1)[:, None, None], p, stand.expand_as(p))
-    return q, p
+def default_iterations(model: NeMFModel) -> int:
+    """The in-betweening iteration count of a model: the one chosen for its keyframe encoder (stored in
+    the checkpoint as ``inbetween.iterations``) where it has one, else ``DEFAULT_ITERATIONS``."""
+    if model.keyframe_encoder is None:
+        return DEFAULT_ITERATIONS
+    return int(model.metadata.get("inbetween", {}).get("iterations", DEFAULT_ITERATIONS))
+
+
+def uses_encoder(model: NeMFModel, start: str) -> bool:
+    """Whether in-betweening with ``start`` (one of STARTS) begins at the keyframe encoder's latents."""
+    if start not in STARTS:
+        raise TaskInputError(f"start must be one of {list(STARTS)}, got {start!r}")
+    if start == "encoder" and model.keyframe_encoder is None:
+        raise TaskInputError("start='encoder': this checkpoint has no keyframe encoder")
+    return start == "encoder" or (start == "auto" and model.keyframe_encoder is not None)
+
+
+def _pad_mask(mask: torch.Tensor, length: int) -> torch.Tensor:
+    """(B, T, ...) masks padded with False to (B, length, ...)."""
+    pad = mask.new_zeros((mask.shape[0], length - mask.shape[1], *mask.shape[2:]))
+    return torch.cat([mask, pad], dim=1)
 
 
 def inbetween_tensors(
@@ -56,22 +67,29 @@ def inbetween_tensors(
     callback: ProgressCallback | None = None,
     should_stop=None,
     clip_callback: ClipProgressCallback | None = None,
+    start: str = "auto",
+    fill: tuple[torch.Tensor, torch.Tensor] | None = None,
+    foot_lock: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """In-between B clips of the same length T <= the model's clip at the model's frame rate, on its
     skeleton, in metres, in any world frame: (quats (B, T, J, 4), root (B, T, 3)) as in
     :func:`slerp_fill_tensors`. Returns the completed clips, equal to the input where observed.
 
     Each clip is turned to face forward at its first frame (the frame the model was trained in),
-    filled by SLERP/LERP, encoded, optimized against the observed values only for
+    filled by SLERP/LERP, encoded (``start``: see STARTS), optimized against the observed values only for
     ``config.iterations`` (rendering only its T frames), decoded, turned back and corrected; each clip
     comes out as it does alone. ``callback`` gets the mean of the clips' losses, ``clip_callback`` each
-    clip's own (``optimize_latents``).
+    clip's own (``optimize_latents``). ``fill``: the (quats, root) fill to start from, if computed
+    already (a window of a longer fill, :func:`inbetween_long_tensors`). ``foot_lock`` pins the feet
+    the GMP predicts planted afterwards (:func:`lock_feet`), keeping every given value.
     """
     B, T, J = quats.shape[:3]
     if T > model.clip_length:
         raise TaskInputError(f"length {T} is more than the model's clip of {model.clip_length} frames")
     dtype = quats.dtype
-    fill_q, fill_p = slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
+    fill_q, fill_p = (
+        fill if fill is not None else slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
+    )
     local_R = quat_to_matrix(fill_q).float()
     fwd = torch.as_tensor(model.profile.root_forward, dtype=torch.float32)
     root_R, canon_p, R, shift = face_forward_tensors(
@@ -79,7 +97,19 @@ def inbetween_tensors(
     )
     local_R = torch.cat([root_R[:, :, None], local_R[:, :, 1:]], dim=2)
     L = model.clip_length
-    z_l, z_g = encode(model, pad_to_clip(local_R, L), pad_to_clip(canon_p, L))
+    if uses_encoder(model, start):
+        valid = _pad_mask(torch.ones(B, T, dtype=torch.bool), L)
+        with torch.no_grad():
+            z_l, z_g = keyframe_latents(
+                model,
+                pad_to_clip(local_R, L),
+                pad_to_clip(canon_p, L),
+                _pad_mask(rotation_mask, L),
+                _pad_mask(root_mask, L),
+                valid,
+            )
+    else:
+        z_l, z_g = encode(model, pad_to_clip(local_R, L), pad_to_clip(canon_p, L))
     if config.iterations > 0:
         targets = Targets(local_R, canon_p, rotation_mask.float(), root_mask.float())
         res = optimize_latents(model, targets, z_l, z_g, config, callback, should_stop, clip_callback)
@@ -96,7 +126,89 @@ def inbetween_tensors(
     out_R = torch.cat([(Rd.transpose(-1, -2)[:, None] @ out_R[:, :, 0])[:, :, None], out_R[:, :, 1:]], dim=2)
     out_p = out_p.to(dtype) @ Rd - shift.to(dtype)[:, None]
     out_q = restore_quats(matrix_to_quat(out_R), quats, rotation_mask)
-    return out_q, restore_points(out_p, root, root_mask)
+    out_p = restore_points(out_p, root, root_mask)
+    if foot_lock:
+        out_q = lock_feet(model, out_q, out_p, rotation_mask)
+    return out_q, out_p
+
+
+def lock_feet(model: NeMFModel, quats: torch.Tensor, root: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+    """``tasks.foot_lock`` of B clips (quats (B, T, J, 4), root (B, T, 3) metres, at the model's rate)
+    where the model's GMP, run on each finished clip, predicts contact; ``keep`` (B, T, J) marks the
+    given rotations, which come back unchanged. Returns the locked quats."""
+    from nemf_core.features.representation import local_features
+    from nemf_core.tasks.foot_lock import foot_lock
+
+    sk = model.skeleton
+    offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
+    with torch.no_grad():
+        feats = local_features(quat_to_matrix(quats).float(), offsets, sk.parents, model.fps)
+        contacts = torch.sigmoid(model.gmp(feats)["contact_logits"].float())
+    out = []
+    for b in range(quats.shape[0]):
+        motion = Motion(sk, quats[b].numpy(), root[b].numpy(), model.fps)
+        locked = foot_lock(motion, model.profile, contacts=contacts[b].numpy(), keep=keep[b].numpy())
+        out.append(torch.from_numpy(locked.rotations).to(quats.dtype))
+    return torch.stack(out)
+
+
+def inbetween_long_tensors(
+    model: NeMFModel,
+    quats: torch.Tensor,
+    root: torch.Tensor,
+    rotation_mask: torch.Tensor,
+    root_mask: torch.Tensor,
+    config: TTOConfig = TTOConfig(),
+    callback: ProgressCallback | None = None,
+    should_stop=None,
+    clip_callback: ClipProgressCallback | None = None,
+    start: str = "auto",
+    foot_lock: bool = False,
+    hop: int | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`inbetween_tensors` of B clips (B, T, ...) longer than the model's clip: windows of the
+    clip length every ``hop`` frames (default half a clip; the last ends at the last frame), each
+    starting from its part of its whole clip's SLERP/LERP fill (so a window that begins between two
+    keys starts from the interpolation between them), all optimized together against the keys inside
+    each, blended across their overlaps (the later window takes over with smoothstep weights: SLERP of
+    rotations, LERP of root positions) and corrected so that every key is exact again.
+    ``clip_callback`` gets each clip's loss as the mean of its windows'; ``foot_lock`` locks the
+    whole blended clip (:func:`lock_feet`)."""
+    from nemf_core.motion.fill import smoothstep
+    from nemf_core.rotations import quat_slerp
+    from nemf_core.tasks.reconstruct import window_starts
+
+    B, T, L = quats.shape[0], quats.shape[1], model.clip_length
+    fill_q, fill_p = slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
+    starts = window_starts(T, L, hop or L // 2)
+    K = len(starts)
+
+    def windows(x: torch.Tensor) -> torch.Tensor:  # (B, T, ...) -> (B * K, L, ...), clip-major
+        return torch.stack([x[:, s : s + L] for s in starts], dim=1).flatten(0, 1)
+
+    per_clip = None
+    if clip_callback is not None:
+
+        def per_clip(it: int, total: int, losses: list[float]) -> None:
+            clip_callback(it, total, [sum(losses[b * K : (b + 1) * K]) / K for b in range(B)])
+
+    parts = [windows(x) for x in (quats, root, rotation_mask, root_mask)]
+    out_q, out_p = inbetween_tensors(
+        model, *parts, config, callback, should_stop, per_clip, start, fill=(windows(fill_q), windows(fill_p))
+    )
+    out_q, out_p = out_q.unflatten(0, (B, K)), out_p.unflatten(0, (B, K))
+    q, p = out_q[:, 0], out_p[:, 0]  # the first window, then each later one blended in
+    end = L
+    for k, s in enumerate(starts[1:], start=1):
+        overlap = end - s
+        w = smoothstep(torch.arange(1, overlap + 1, dtype=torch.float64) / (overlap + 1)).to(q.dtype)
+        blended_q = quat_slerp(q[:, s:end], out_q[:, k, :overlap], w[None, :, None])
+        blended_p = p[:, s:end] * (1 - w[None, :, None]) + out_p[:, k, :overlap] * w[None, :, None]
+        q = torch.cat([q[:, :s], blended_q, out_q[:, k, overlap:]], dim=1)
+        p = torch.cat([p[:, :s], blended_p, out_p[:, k, overlap:]], dim=1)
+        end = s + L
+    q, p = restore_quats(q, quats, rotation_mask), restore_points(p, root, root_mask)
+    return (lock_feet(model, q, p, rotation_mask) if foot_lock else q), p
 
 
 def keyframe_tensors(kf: Keyframes) -> tuple[torch.Tensor, ...]:
@@ -130,11 +242,17 @@ def inbetween(
     config: TTOConfig | None = None,
     callback: ProgressCallback | None = None,
     should_stop=None,
+    start: str = "auto",
+    foot_lock: bool = False,
 ) -> Motion:
     """The full motion of ``keyframes.length`` frames through the keyframes, in the keyframes' units,
-    after ``iterations`` TTO steps (None: ``config.iterations``, default ``TTOConfig()``'s; both given
-    must agree, see ``engine.task_config``)."""
-    return inbetween_batch(model, [keyframes], iterations, config, callback, should_stop)[0]
+    after ``iterations`` TTO steps (None: ``config.iterations``, else the model's
+    :func:`default_iterations`; both given must agree, see ``engine.task_config``), starting as
+    ``start`` says (STARTS); ``foot_lock`` pins planted feet afterwards (:func:`lock_feet`). Keyframes
+    longer than the model's clip are in-betweened in overlapping windows (:func:`inbetween_long_tensors`)."""
+    return inbetween_batch(
+        model, [keyframes], iterations, config, callback, should_stop, start=start, foot_lock=foot_lock
+    )[0]
 
 
 def inbetween_batch(
@@ -145,6 +263,8 @@ def inbetween_batch(
     callback: ProgressCallback | None = None,
     should_stop=None,
     clip_callback: ClipProgressCallback | None = None,
+    start: str = "auto",
+    foot_lock: bool = False,
 ) -> list[Motion]:
     """:func:`inbetween` of several keyframe sets of one length in one batched optimization (the
     throughput of B windows together is well above B windows one after another). Each result is, bit for
@@ -160,13 +280,9 @@ def inbetween_batch(
     for kf in keyframe_sets:
         if kf.fps != model.fps:
             raise TaskInputError(f"keyframes are at {kf.fps:g} fps; this model works at {model.fps:g} fps")
-        if kf.length > model.clip_length:
-            raise TaskInputError(
-                f"length {kf.length} is more than the model's clip of {model.clip_length} frames"
-            )
         model.check_skeleton(kf.skeleton)
         check_keyframe_lengths(kf)
-    cfg = task_config(config, iterations)
+    cfg = task_config(config, iterations, TTOConfig(iterations=default_iterations(model)))
     parts = [keyframe_tensors(kf) for kf in keyframe_sets]
     keys = [
         Motion(kf.skeleton, q[0].numpy(), r[0].numpy(), kf.fps).to_units("m")
@@ -176,8 +292,20 @@ def inbetween_batch(
     root_m = torch.stack([torch.from_numpy(k.root_positions) for k in keys])
     rot_mask = torch.cat([p[2] for p in parts])
     root_mask = torch.cat([p[3] for p in parts])
-    out_q, out_p = inbetween_tensors(
-        model, quats, root_m, rot_mask, root_mask, cfg, callback, should_stop, clip_callback
+    long = keyframe_sets[0].length > model.clip_length  # in overlapping windows
+    complete = inbetween_long_tensors if long else inbetween_tensors
+    out_q, out_p = complete(
+        model,
+        quats,
+        root_m,
+        rot_mask,
+        root_mask,
+        cfg,
+        callback,
+        should_stop,
+        clip_callback,
+        start,
+        foot_lock=foot_lock,
     )
     return [
         k.replace(rotations=out_q[b].numpy(), root_positions=out_p[b].numpy()).to_units(kf.units)

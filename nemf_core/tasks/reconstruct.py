@@ -10,6 +10,7 @@ import torch
 from nemf_core.features.representation import motion_from_tensors
 from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.model.decoding import decode_tensors
+from nemf_core.motion.fill import smoothstep
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import resample, resampled_frames
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
@@ -24,7 +25,6 @@ from nemf_core.tasks.common import (
     pad_to_clip,
     uncanonicalize,
 )
-from nemf_core.tasks.keyframe_fill import smoothstep
 
 FIT_TTO = TTOConfig(lambda_local=1.0)
 """TTO settings for fitting a whole observed motion (reconstruction, interpolation's endpoints): the

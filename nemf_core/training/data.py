@@ -6,14 +6,49 @@ import numpy as np
 import torch
 
 from nemf_core.data.dataset import DatasetFolder
+from nemf_core.features.channels import ROTATION
+from nemf_core.features.representation import compute_features
+from nemf_core.motion.mirror import Mirror
+from nemf_core.motion.ops import face_forward_tensors
+from nemf_core.rotations import quat_to_matrix, sixd_to_matrix
 
 BATCH_KEYS = ("local", "root_orientation", "root_velocity", "root_height", "contacts", "root_positions")
 
 
-def load_clips(dataset: DatasetFolder, split: str) -> dict[str, torch.Tensor]:
-    """All full clips of a split as float32 tensors (N, L, ...)."""
+def load_clips(dataset: DatasetFolder, split: str, mirror: bool = False) -> dict[str, torch.Tensor]:
+    """All full clips of a split as float32 tensors (N, L, ...); with ``mirror``, followed by their
+    left/right mirror images (2N clips, see :func:`mirrored_clips`)."""
     clips = dataset.clips(split)
-    return {k: torch.from_numpy(np.array(clips[k], dtype=np.float32)) for k in BATCH_KEYS}
+    out = {k: torch.from_numpy(np.array(clips[k], dtype=np.float32)) for k in BATCH_KEYS}
+    if mirror:
+        extra = mirrored_clips(dataset, clips)
+        out = {k: torch.cat([v, extra[k]]) for k, v in out.items()}
+    return out
+
+
+def mirrored_clips(
+    dataset: DatasetFolder, clips: dict[str, np.ndarray], chunk: int = 64
+) -> dict[str, torch.Tensor]:
+    """The mirror image of every clip (``motion.mirror``; joint pairs by name), turned to face forward at
+    its first frame like the originals, with its features and contacts computed again: BATCH_KEYS, each
+    (N, L, ...) float32."""
+    skeleton, profile = dataset.skeleton, dataset.profile
+    mean = sixd_to_matrix(torch.from_numpy(dataset.stats["local_mean"][:, ROTATION]).double()).numpy()
+    mirror = Mirror(skeleton, profile.root_forward, mean)
+    fwd = torch.tensor(profile.root_forward, dtype=torch.float64)
+    parts: dict[str, list[torch.Tensor]] = {k: [] for k in BATCH_KEYS}
+    n = clips["rotations"].shape[0]
+    for s in range(0, n, chunk):
+        R = quat_to_matrix(torch.from_numpy(np.array(clips["rotations"][s : s + chunk], dtype=np.float64)))
+        p = torch.from_numpy(np.array(clips["root_positions"][s : s + chunk], dtype=np.float64))
+        R, p = mirror(R, p)
+        root_R, p, _, _ = face_forward_tensors(R[:, :, 0], p, fwd, skeleton.up_axis)
+        R = torch.cat([root_R[:, :, None], R[:, :, 1:]], dim=2)
+        feats = compute_features(R, p, skeleton, profile, dataset.fps).as_dict()
+        feats["root_positions"] = p
+        for k in BATCH_KEYS:
+            parts[k].append(feats[k].float())
+    return {k: torch.cat(v) for k, v in parts.items()}
 
 
 def iterate_batches(

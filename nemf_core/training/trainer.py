@@ -27,9 +27,10 @@ from nemf_core.data.dataset import DatasetFolder
 from nemf_core.model.checkpoint import build_networks, git_commit, save_checkpoint, stats_to_json
 from nemf_core.model.config import ModelConfig, TrainConfig
 from nemf_core.training.data import iterate_batches, load_clips
+from nemf_core.training.keyframes import KeyframeStep, warm_started
 from nemf_core.training.losses import gmp_losses, kl_divergence, kl_weight, prior_losses
 
-KINDS = ("prior", "gmp")
+KINDS = ("prior", "gmp", "keyframe_encoder")
 
 
 @dataclass
@@ -42,6 +43,10 @@ class Run:
     device: str = "cpu"
     max_minutes: float | None = None
     progress: bool = True
+    init: Path | None = None
+    """A checkpoint whose weights of this kind start a new run (fine-tuning); ignored when resuming."""
+    base: Path | None = None
+    """For the keyframe encoder: the checkpoint (prior and GMP, frozen) it is trained for."""
 
 
 def _dist_info() -> tuple[int, int]:
@@ -49,9 +54,45 @@ def _dist_info() -> tuple[int, int]:
     return (int(os.environ.get("RANK", "0")), world) if world > 1 else (0, 1)
 
 
+def _base_model(run: Run, dataset: DatasetFolder):
+    """The frozen checkpoint a keyframe encoder is trained for, checked against the dataset."""
+    from nemf_core.model.checkpoint import load_checkpoint
+
+    if run.base is None:
+        raise ValueError("training a keyframe encoder needs the checkpoint it is for (--base)")
+    base = load_checkpoint(run.base, device=run.device)
+    base.check_skeleton(dataset.skeleton)
+    if ModelConfig.from_dict(base.metadata["config"]) != run.model:
+        raise ValueError(f"{run.base} has another model config than this run's (--config/--set)")
+    return base
+
+
+def _load_init(module: torch.nn.Module, run: Run) -> None:
+    """Start from the ``run.kind`` weights of ``run.init``, which must have this run's config."""
+    from safetensors.torch import load_file
+
+    from nemf_core.model.checkpoint import read_metadata
+
+    meta = read_metadata(run.init)
+    if run.kind not in meta["parts"]:
+        raise ValueError(f"{run.init} has no {run.kind} to start from (parts {meta['parts']})")
+    if ModelConfig.from_dict(meta["config"]) != run.model:
+        raise ValueError(f"{run.init} was trained with another model config than this run's")
+    prefix = run.kind + "."
+    state = {k[len(prefix) :]: v.float() for k, v in load_file(str(run.init)).items() if k.startswith(prefix)}
+    module.load_state_dict(state)
+
+
 def _weighted_total(kind: str, terms: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
     if kind == "prior":
         return cfg.lambda_rot * terms["rot"] + cfg.lambda_ori * terms["ori"] + cfg.lambda_pos * terms["pos"]
+    if kind == "keyframe_encoder":
+        return (
+            cfg.lambda_rot * terms["rot"]
+            + cfg.lambda_ori * terms["ori"]
+            + cfg.lambda_pos * terms["pos"]
+            + cfg.gmp_lambda_trans * terms["trans"]
+        )
     return (
         cfg.gmp_lambda_vel * terms["vel"]
         + cfg.gmp_lambda_trans * terms["trans"]
@@ -88,6 +129,12 @@ class _Step:
         return terms
 
 
+def _epochs_since_best(rows: list[dict]) -> int:
+    """Epochs since the one with the lowest validation loss (0 when the last epoch is the best)."""
+    vals = [r["val_total"] for r in rows]
+    return len(vals) - 1 - vals.index(min(vals)) if vals else 0
+
+
 def _to(batch: dict[str, torch.Tensor], device: str) -> dict[str, torch.Tensor]:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
@@ -96,6 +143,8 @@ def evaluate(step: _Step, clips: dict[str, torch.Tensor], batch_size: int) -> di
     """Mean loss terms over a split (prior: latent means, no sampling), plus ``total``."""
     sums: dict[str, float] = {}
     n = 0
+    if hasattr(step, "reset"):
+        step.reset()
     step.module.eval()
     with torch.no_grad():
         for batch in iterate_batches(clips, batch_size, drop_last=False):
@@ -109,7 +158,14 @@ def evaluate(step: _Step, clips: dict[str, torch.Tensor], batch_size: int) -> di
     return {k: v / max(n, 1) for k, v in sums.items()}
 
 
-def _metadata(run: Run, dataset: DatasetFolder, metrics: dict) -> dict:
+def _metadata(run: Run, dataset: DatasetFolder, metrics: dict, base=None) -> dict:
+    if base is not None:  # the keyframe encoder: the base checkpoint's metadata, with this run's added
+        meta = dict(base.metadata)
+        meta["train_config"] = {**meta.get("train_config", {}), run.kind: run.train.to_dict()}
+        meta["metrics"] = {**meta.get("metrics", {}), run.kind: metrics}
+        meta["commits"] = {**meta.get("commits", {}), run.kind: git_commit()}
+        meta["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        return meta
     manifest = dataset.manifest
     from nemf_core.adapters import bandai
 
@@ -137,6 +193,7 @@ def _metadata(run: Run, dataset: DatasetFolder, metrics: dict) -> dict:
         "data": data,
         "license": data.get("license", "see the training data's license"),
         "metrics": {run.kind: metrics},
+        "initialized_from": {run.kind: str(run.init)} if run.init is not None else {},
         "commit": git_commit(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
@@ -188,9 +245,16 @@ def train(run: Run) -> dict:
             f"dataset clips are {dataset.clip_length} frames at {dataset.fps} fps; the model config wants "
             f"{run.model.clip_length} at {run.model.fps}"
         )
-    train_clips, val_clips = load_clips(dataset, "train"), load_clips(dataset, "val")
-    _, prior, gmp = build_networks(run.model, dataset.skeleton, dataset.profile, dataset.stats)
-    module = (prior if run.kind == "prior" else gmp).to(run.device)
+    train_clips, val_clips = load_clips(dataset, "train", mirror=cfg.mirror), load_clips(dataset, "val")
+    base = None
+    if run.kind == "keyframe_encoder":
+        base = _base_model(run, dataset)
+        module = warm_started(base).to(run.device)
+    else:
+        _, prior, gmp = build_networks(run.model, dataset.skeleton, dataset.profile, dataset.stats)
+        module = (prior if run.kind == "prior" else gmp).to(run.device)
+    if run.init is not None and not (run.out / "state.pt").exists():
+        _load_init(module, run)
     optimizer = torch.optim.Adam(module.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     out = run.out
     out.mkdir(parents=True, exist_ok=True)
@@ -211,8 +275,10 @@ def train(run: Run) -> dict:
         for r in rows:
             r["epoch"] = int(r["epoch"])
     net = DistributedDataParallel(module) if world > 1 else module
-    step = _Step(run, dataset, net)
-    eval_step = _Step(run, dataset, module)
+    if base is not None:
+        step, eval_step = KeyframeStep(run, base, net), KeyframeStep(run, base, module)
+    else:
+        step, eval_step = _Step(run, dataset, net), _Step(run, dataset, module)
     steps_per_epoch = max(
         1, len(list(range(0, train_clips["local"].shape[0] - cfg.batch_size + 1, cfg.batch_size))) // world
     )
@@ -261,7 +327,11 @@ def train(run: Run) -> dict:
                     **{f"val_{k}": v for k, v in val.items()},
                     "train_seconds": sum(r["seconds"] for r in rows),
                 }
-                save_checkpoint(best_path, _metadata(run, dataset, metrics), **{run.kind: module})
+                if base is not None:
+                    parts = {"prior": base.prior, "gmp": base.gmp, run.kind: module}
+                else:
+                    parts = {run.kind: module}
+                save_checkpoint(best_path, _metadata(run, dataset, metrics, base), **parts)
             keys = list(rows[-1].keys())
             torch.save(
                 {
@@ -290,6 +360,9 @@ def train(run: Run) -> dict:
                     f"(best {best:.4f}) {row['seconds']:.0f}s"
                 )
         if run.max_minutes is not None and (time.monotonic() - began) / 60 >= run.max_minutes:
+            break
+        if cfg.patience is not None and _epochs_since_best(rows) >= cfg.patience:
+            summary["stopped"] = f"no better validation loss in {cfg.patience} epochs"
             break
     summary.update(
         best_val=best, epochs_done=rows[-1]["epoch"] if rows else 0, last=rows[-1] if rows else None

@@ -32,7 +32,7 @@ def run_job(
     Raises the core's errors (MotionFormatError, SkeletonMismatchError, TaskInputError, ValueError) for
     inputs it cannot use.
     """
-    inputs = decode_inputs(spec, model.skeleton, model.clip_length)
+    inputs = decode_inputs(spec, model.skeleton)
     opts = spec.get("options", {})
     kind = spec["kind"]
     if kind == "reconstruct":
@@ -51,6 +51,8 @@ def run_job(
             opts.get("iterations"),
             callback=progress,
             should_stop=should_stop,
+            start=opts.get("start", "auto"),
+            foot_lock=opts.get("foot_lock", False),
         )
     elif kind == "sample":
         out = sample_motions(model, opts.get("count", 1), opts.get("seed", 0), opts.get("fps"))

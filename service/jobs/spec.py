@@ -26,7 +26,6 @@ from nemf_core.io import keyframes as keyframes_io
 from nemf_core.io.keyframes import Keyframes
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.skeleton import Skeleton
-from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
 from nemf_core.tasks.lengths import check_keyframe_lengths, check_motion_lengths
 
 KINDS = ("reconstruct", "inbetween", "sample", "interpolate", "compose", "fit")
@@ -40,15 +39,22 @@ MOTION_INPUTS = {
 
 def batch_key(spec: dict) -> tuple | None:
     """Jobs with equal keys can run in one batched optimization; None: this job runs alone. Only
-    in-betweenings batch: same keyframe length and iteration count (other kinds are one clip of their
-    own length, or no optimization)."""
+    in-betweenings batch: same keyframe length, iteration count (None: the model's default), start and
+    foot lock (other kinds are one clip of their own length, or no optimization)."""
     if spec.get("kind") != "inbetween":
         return None
     document = spec.get("inputs", {}).get("keyframes")
     length = document.get("length") if isinstance(document, dict) else None
     if not isinstance(length, int):
         return None
-    return ("inbetween", length, spec.get("options", {}).get("iterations", DEFAULT_ITERATIONS))
+    opts = spec.get("options", {})
+    return (
+        "inbetween",
+        length,
+        opts.get("iterations"),
+        opts.get("start", "auto"),
+        bool(opts.get("foot_lock")),
+    )
 
 
 def job_spec(kind: str, inputs: dict, options: dict) -> dict:
@@ -85,7 +91,7 @@ def decode_motion(source: dict, skeleton: Skeleton | None, field: str, check_len
 
 
 def decode_keyframes(
-    document: dict, skeleton: Skeleton, max_length: int, max_keyframes: int | None = None
+    document: dict, skeleton: Skeleton, max_length: int | None, max_keyframes: int | None = None
 ) -> Keyframes:
     """Keyframes on the model's skeleton, with lengths a model task takes for their units; errors name
     ``keyframes.<field>``."""
@@ -95,14 +101,17 @@ def decode_keyframes(
     return kf
 
 
-def decode_inputs(spec: dict, skeleton: Skeleton, clip_length: int, max_keyframes: int | None = None) -> dict:
-    """The spec's inputs as Motions (by input name) or, for in-betweening, ``{"keyframes": Keyframes}``.
+def decode_inputs(
+    spec: dict, skeleton: Skeleton, max_length: int | None = None, max_keyframes: int | None = None
+) -> dict:
+    """The spec's inputs as Motions (by input name) or, for in-betweening, ``{"keyframes": Keyframes}``
+    of at most ``max_length`` frames (None: any; longer than a clip runs in windows).
 
     ``fit`` accepts any skeleton: a JSON document with its own ``skeleton`` block is read on it.
     """
     kind, inputs = spec["kind"], spec["inputs"]
     if kind == "inbetween":
-        return {"keyframes": decode_keyframes(inputs["keyframes"], skeleton, clip_length, max_keyframes)}
+        return {"keyframes": decode_keyframes(inputs["keyframes"], skeleton, max_length, max_keyframes)}
     decoded = {}
     for name in MOTION_INPUTS.get(kind, ()):
         source = inputs[name]

@@ -143,7 +143,7 @@ def execute_batch(
     ready, keyframes = [], []
     for job in jobs:
         try:
-            keyframes.append(decode_inputs(job.spec, model.skeleton, model.clip_length)["keyframes"])
+            keyframes.append(decode_inputs(job.spec, model.skeleton)["keyframes"])
             ready.append(job)
         except Exception as exc:
             recorder.record(job.id, Outcome(JobStatus.FAILED, error=job_error(exc)))
@@ -164,12 +164,15 @@ def execute_batch(
     from service.jobs.runner import result_document
 
     try:
+        opts = ready[0].spec.get("options", {})  # the same for every job of a batch (batch_key)
         motions = inbetween_batch(
             model,
             keyframes,
-            ready[0].spec.get("options", {}).get("iterations"),  # None: the core's default
+            opts.get("iterations"),  # None: the model's default
             should_stop=should_stop,
             clip_callback=progress,
+            start=opts.get("start", "auto"),
+            foot_lock=opts.get("foot_lock", False),
         )
     except Exception as exc:
         log.info("batch of %d jobs failed (%s); running each alone", len(ready), exc)

@@ -59,7 +59,7 @@ OPTIONS_TEXT = (
 def _check_limits(state: ServiceState, spec: dict) -> None:
     """Decode the inputs (422 on any error) and apply the server's limits to them and the options."""
     s = state.settings
-    decoded = decode_inputs(spec, state.skeleton, min(state.clip_length(), s.max_frames), s.max_keyframes)
+    decoded = decode_inputs(spec, state.skeleton, s.max_inbetween_frames, s.max_keyframes)
     fps = float(state.metadata["fps"])
     limit = s.max_reconstruct_frames if spec["kind"] == "reconstruct" else s.max_frames
     for name, value in decoded.items():

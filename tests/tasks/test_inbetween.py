@@ -5,10 +5,10 @@ import torch
 from nemf_core.errors import MotionFormatError, UnitsError
 from nemf_core.io import keyframes as kfio
 from nemf_core.model.checkpoint import load_checkpoint
+from nemf_core.motion.fill import fill_quats
 from nemf_core.motion.ops import drop_root
 from nemf_core.rotations import quat_conjugate, quat_multiply
 from nemf_core.tasks.inbetween import inbetween, slerp_fill
-from nemf_core.tasks.keyframe_fill import fill_quats
 from tests.data.corpus import walker
 
 
@@ -251,3 +251,138 @@ def rotation_angle(q1, q2):
     """The largest angle (radians) between corresponding quaternions, 0 for equal ones (atan2 form)."""
     d = quat_multiply(torch.from_numpy(q1), quat_conjugate(torch.from_numpy(q2)))
     return float(2 * torch.atan2(d[..., 1:].norm(dim=-1), d[..., 0].abs()).max())
+
+
+@pytest.fixture(scope="module")
+def encoder_model(tiny_checkpoint, tmp_path_factory):
+    """The tiny model with a keyframe encoder (warm-started, then nudged so that it reads the masks) and
+    7 in-betweening iterations recorded for it; and the unnudged warm start."""
+    from nemf_core.model.checkpoint import save_checkpoint
+    from nemf_core.model.keyframe_encoder import KeyframeEncoder
+
+    base = load_checkpoint(tiny_checkpoint)
+    warm = KeyframeEncoder.from_prior(base.prior, base.skeleton.parents)
+    nudged = KeyframeEncoder.from_prior(base.prior, base.skeleton.parents)
+    g = torch.Generator().manual_seed(5)
+    with torch.no_grad():
+        for p in nudged.parameters():
+            p.add_(0.02 * torch.randn(p.shape, generator=g))
+    meta = {**base.metadata, "inbetween": {"iterations": 7}}
+    folder = tmp_path_factory.mktemp("encoder_model")
+    paths = [
+        save_checkpoint(folder / f"{name}.safetensors", meta, base.prior, base.gmp, enc)
+        for name, enc in (("nudged", nudged), ("warm", warm))
+    ]
+    return tuple(load_checkpoint(p) for p in paths)
+
+
+def test_a_warm_started_encoder_starts_where_the_slerp_encoding_does(model, encoder_model, truth):
+    kf = kfio.from_dict(keyframe_doc(truth, [0, 20, 59]), model.skeleton)
+    warm = encoder_model[1]
+    a = inbetween(warm, kf, iterations=0, start="encoder")
+    b = inbetween(warm, kf, iterations=0, start="slerp")
+    np.testing.assert_allclose(a.rotations, b.rotations, atol=1e-4)
+    np.testing.assert_allclose(a.root_positions, b.root_positions, atol=1e-4)
+
+
+def test_with_a_keyframe_encoder_keys_stay_exact_batches_match_and_its_iteration_count_is_the_default(
+    encoder_model, truth
+):
+    from nemf_core.tasks.inbetween import default_iterations, inbetween_batch
+
+    enc_model = encoder_model[0]
+    assert default_iterations(enc_model) == 7
+    frames = [0, 9, 30, 59]
+    a = kfio.from_dict(keyframe_doc(truth, frames), enc_model.skeleton)
+    b = kfio.from_dict(keyframe_doc(truth, [0, 40, 59], partial={40: ["Hips", "Spine"]}), enc_model.skeleton)
+    calls = []
+    out = inbetween(enc_model, a, callback=lambda i, n, loss: calls.append((i, n)))
+    assert calls == [(i, 7) for i in range(1, 8)]
+    for f in frames:
+        assert angle(out.rotations[f], truth.rotations[f]) < 1e-5
+        np.testing.assert_allclose(out.root_positions[f], truth.root_positions[f], atol=1e-6)
+    slerp = inbetween(enc_model, a, start="slerp")
+    assert np.abs(slerp.rotations - out.rotations).max() > 1e-4  # the encoder's start differs
+    together = inbetween_batch(enc_model, [a, b])
+    for kf, got in zip((a, b), together):
+        alone = inbetween(enc_model, kf)
+        np.testing.assert_array_equal(got.rotations, alone.rotations)
+        np.testing.assert_array_equal(got.root_positions, alone.root_positions)
+
+
+def test_the_encoder_start_needs_an_encoder_and_unknown_starts_are_refused(model, truth):
+    from nemf_core.errors import TaskInputError
+    from nemf_core.tasks.inbetween import default_iterations
+
+    kf = kfio.from_dict(keyframe_doc(truth, [0, 59]), model.skeleton)
+    with pytest.raises(TaskInputError, match="no keyframe encoder"):
+        inbetween(model, kf, iterations=1, start="encoder")
+    with pytest.raises(TaskInputError, match="start must be one of"):
+        inbetween(model, kf, iterations=1, start="learned")
+    from nemf_core.optimization import DEFAULT_ITERATIONS
+
+    assert default_iterations(model) == DEFAULT_ITERATIONS
+
+
+def _steps(q: np.ndarray) -> np.ndarray:
+    """(T-1,) largest rotation (rad) of any joint from each frame to the next, of (T, J, 4) quats."""
+    d = quat_multiply(torch.from_numpy(q[1:]), quat_conjugate(torch.from_numpy(q[:-1])))
+    return (2 * torch.acos(d[..., 0].abs().clamp(max=1))).amax(-1).numpy()
+
+
+def test_keyframes_longer_than_a_clip_are_in_betweened_in_windows_without_a_seam(model):
+    from nemf_core.tasks.inbetween import inbetween_batch, inbetween_tensors, keyframe_tensors
+    from nemf_core.tasks.reconstruct import window_starts
+
+    L = model.clip_length
+    T = 2 * L + 37
+    long_truth = drop_root(walker(T, seed=4)).to_units("m")
+    frames = [*range(0, T, 12), T - 1]
+    kf = kfio.from_dict(keyframe_doc(long_truth, frames), model.skeleton)
+    out = inbetween(model, kf, iterations=6)
+    assert out.num_frames == T
+    for f in frames:
+        assert angle(out.rotations[f], long_truth.rotations[f]) < 1e-5
+        np.testing.assert_allclose(out.root_positions[f], long_truth.root_positions[f], atol=1e-6)
+    # no seam: no step of the blended result is larger than the windows' own steps allow
+    q, r, rm, pm = keyframe_tensors(kf)
+    starts = window_starts(T, L, L // 2)
+    own = max(
+        _steps(
+            inbetween_tensors(
+                model, q[:, s : s + L], r[:, s : s + L], rm[:, s : s + L], pm[:, s : s + L], iterations_cfg(6)
+            )[0][0].numpy()
+        ).max()
+        for s in starts
+    )
+    assert _steps(out.rotations).max() <= 1.5 * own + 0.01
+    # a batch of two long sets gives each what it gives alone
+    other = kfio.from_dict(keyframe_doc(long_truth, [0, 50, 170, T - 1]), model.skeleton)
+    together = inbetween_batch(model, [kf, other], iterations=6)
+    np.testing.assert_array_equal(together[0].rotations, out.rotations)
+    np.testing.assert_array_equal(
+        together[1].root_positions, inbetween(model, other, iterations=6).root_positions
+    )
+
+
+def iterations_cfg(n):
+    from nemf_core.optimization import TTOConfig
+
+    return TTOConfig(iterations=n)
+
+
+def test_the_foot_lock_keeps_every_key_and_changes_only_leg_rotations(model, truth):
+    frames = [0, 20, 40, 59]
+    kf = kfio.from_dict(keyframe_doc(truth, frames, partial={20: ["Hips", "UpperLeg_L"]}), model.skeleton)
+    free = inbetween(model, kf, iterations=5)
+    locked = inbetween(model, kf, iterations=5, foot_lock=True)
+    np.testing.assert_array_equal(locked.root_positions, free.root_positions)
+    for f in frames:
+        given = kf.rotation_mask[kf.frames.tolist().index(f)]
+        np.testing.assert_array_equal(locked.rotations[f][given], free.rotations[f][given])
+    legs = {
+        model.skeleton.index(n)
+        for n in ("UpperLeg_L", "LowerLeg_L", "Foot_L", "UpperLeg_R", "LowerLeg_R", "Foot_R")
+    }
+    others = [j for j in range(model.skeleton.num_joints) if j not in legs]
+    np.testing.assert_array_equal(locked.rotations[:, others], free.rotations[:, others])

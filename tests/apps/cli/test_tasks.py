@@ -124,8 +124,9 @@ def test_the_iteration_options_default_to_the_cores_constant():
     from nemf_apps.cli.tasks import inbetween, reconstruct
     from nemf_core.optimization import TTOConfig
 
-    for command in (reconstruct, inbetween):
-        assert inspect.signature(command).parameters["iterations"].default == TTOConfig().iterations
+    assert inspect.signature(reconstruct).parameters["iterations"].default == TTOConfig().iterations
+    # in-betweening takes the model's count (its keyframe encoder's, else the constant)
+    assert inspect.signature(inbetween).parameters["iterations"].default is None
 
 
 def test_importing_the_command_line_does_not_import_torch():

@@ -33,8 +33,9 @@ def _keyframes(doc: dict, scale: float = 1.0) -> dict:
 
 
 def test_the_services_iteration_default_and_limit_are_the_cores():
-    defaults = [schemas.ReconstructRequest, schemas.ReconstructQuery, schemas.InbetweenRequest]
+    defaults = [schemas.ReconstructRequest, schemas.ReconstructQuery]
     assert {m.model_fields["iterations"].default for m in defaults} == {DEFAULT_ITERATIONS}
+    assert schemas.InbetweenRequest.model_fields["iterations"].default is None  # the model's default
     assert DEFAULT_ITERATIONS == TTOConfig().iterations
     assert Settings.model_fields["max_iterations"].default == MAX_ITERATIONS
 
@@ -42,7 +43,9 @@ def test_the_services_iteration_default_and_limit_are_the_cores():
 def test_an_inbetweening_without_an_iteration_count_batches_with_the_default(skeleton):
     doc = motion_doc(40)
     spec = job_spec("inbetween", {"keyframes": _keyframes(doc)}, {})
-    assert batch_key(spec) == ("inbetween", 40, DEFAULT_ITERATIONS)
+    assert batch_key(spec) == ("inbetween", 40, None, "auto", False)
+    locked = job_spec("inbetween", {"keyframes": _keyframes(doc)}, {"foot_lock": True, "start": "slerp"})
+    assert batch_key(locked) == ("inbetween", 40, None, "slerp", True)
 
 
 def test_a_motion_a_hundred_times_too_large_is_refused_naming_the_input(skeleton):

@@ -63,6 +63,34 @@ def test_inbetween_keyframes(client):
     assert _bvh(client, job["id"]).num_frames == 30
 
 
+def test_inbetween_keyframes_longer_than_a_clip_with_the_foot_lock(client):
+    doc = motion_doc(200)
+    keys = [0, 60, 130, 199]
+    keyframes = {
+        "fps": 30,
+        "length": 200,
+        "joints": doc["joints"],
+        "units": "cm",
+        "keyframes": [
+            {"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
+            for f in keys
+        ],
+    }
+    job = _run(
+        client,
+        "/v1/inbetween",
+        {"keyframes": keyframes, "iterations": 1, "foot_lock": True, "start": "slerp"},
+    )
+    out = client.get(f"/v1/jobs/{job['id']}/result").json()["motion"]
+    assert len(out["root_positions"]) == 200
+    for f in keys:
+        assert out["root_positions"][f] == pytest.approx(doc["root_positions"][f], abs=1e-6)
+    r = client.post("/v1/inbetween", json={"keyframes": {**keyframes, "length": 100_000}})
+    assert r.status_code == 422 and "keyframes.length" in r.text
+    r = client.post("/v1/inbetween", json={"keyframes": keyframes, "start": "learned"})
+    assert r.status_code == 422 and "start" in r.text
+
+
 def test_sample_several_motions_and_pick_one_as_bvh(client):
     job = _run(client, "/v1/sample", {"count": 2, "seed": 3})
     assert len(client.get(f"/v1/jobs/{job['id']}/result").json()["motions"]) == 2

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
+from nemf_core.motion.fill import brackets, fill_points, fill_quats, restore_points, restore_quats
 from nemf_core.rotations import quat_conjugate, quat_multiply
-from nemf_core.tasks.keyframe_fill import brackets, fill_points, fill_quats, restore_points, restore_quats
 
 
 def mask_of(T, frames):
