@@ -1,6 +1,13 @@
-"""Write the example files from motions sampled from the bundled model (our own output; no dataset file is
-used): keyframe documents for in-betweening and two motions (JSON and BVH) for reconstruction,
-interpolation and composition. Run: python examples/make_examples.py [--seed S]"""
+"""Write the example files from the bundled model's reconstructions of real takes of the test split.
+
+A reconstruction is the model's own output (its decoder's motion fitted to a take), not the capture, so
+no dataset file or cut of one is shipped; the poses still come from real movement, so the example walk
+plants its feet. Writes keyframe documents for in-betweening (a walk blocked every 30 frames, and a
+partial set) and two 128-frame motions (JSON and BVH) for reconstruction, interpolation and composition.
+
+Run after ``nemf data build`` (the dataset folder holds the test split's takes):
+    python examples/make_examples.py [--data cache/bandai] [--iterations 300]
+"""
 
 from __future__ import annotations
 
@@ -9,28 +16,43 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
+from nemf_core.data.dataset import DatasetFolder
 from nemf_core.io import save_motion
 from nemf_core.model.checkpoint import load_checkpoint
-from nemf_core.rotations import quat_to_matrix
-from nemf_core.tasks.sample import sample_motions
+from nemf_core.motion.motion import Motion
+from nemf_core.tasks.reconstruct import reconstruct
 
 HERE = Path(__file__).parent
+WALK = "dataset-1_walk_active_001"
+"""The take the walk keyframes come from, and the first example motion."""
+OTHER = "dataset-1_walk_musical_001"
+"""The second example motion's take."""
 
 
 def rounded(a) -> list:
     return np.round(np.asarray(a), 5).tolist()
 
 
+def take(dataset: DatasetFolder, stem: str, frames: int) -> Motion:
+    """The first ``frames`` frames of the test-split take whose file name contains ``stem``."""
+    for record, motion in dataset.motions("test"):
+        if stem in record["name"]:
+            return motion.frames(0, frames)
+    raise SystemExit(f"no test-split take named like {stem!r} in {dataset.path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--data", type=Path, default=Path("cache/bandai"))
+    parser.add_argument("--iterations", type=int, default=300)
     parser.add_argument("--length", type=int, default=90)
     args = parser.parse_args()
     model = load_checkpoint()
-    motion, other = sample_motions(model, 2, seed=args.seed)
-    names = list(model.skeleton.names)
+    dataset = DatasetFolder(args.data)
+    walk = reconstruct(model, take(dataset, WALK, 128), iterations=args.iterations)
+    other = reconstruct(model, take(dataset, OTHER, 128), iterations=args.iterations)
+    names = list(walk.skeleton.names)
     base = {
         "fps": model.fps,
         "length": args.length,
@@ -39,34 +61,29 @@ def main() -> None:
         "rotation_format": "quat_wxyz",
     }
     last = args.length - 1
-    # An animator's walk blocking: the sampled poses, with the root carried forward at 1.2 m/s along the
-    # direction the character faces at frame 0 (samples of this prior mostly stand in place).
-    R0 = quat_to_matrix(torch.from_numpy(motion.rotations[0, 0])).numpy()
-    forward = R0 @ np.asarray(model.profile.root_forward)
-    forward[1] = 0.0
-    forward /= np.linalg.norm(forward)
-
-    def root_at(f: int) -> list:
-        return rounded(motion.root_positions[f] + forward * 1.2 * f / model.fps)
-
     full = [
-        {"frame": f, "root_position": root_at(f), "rotations": rounded(motion.rotations[f])}
-        for f in (0, last // 3, 2 * last // 3, last)
+        {
+            "frame": f,
+            "root_position": rounded(walk.root_positions[f]),
+            "rotations": rounded(walk.rotations[f]),
+        }
+        for f in (0, 30, 60, last)
     ]
     (HERE / "keyframes_walk.json").write_text(json.dumps({**base, "keyframes": full}, indent=1))
+    mid = last // 2
     partial = [
         full[0],
         {
-            "frame": last // 2,
+            "frame": mid,
+            "root_position": rounded(walk.root_positions[mid]),
             "rotations": {
-                n: rounded(motion.rotations[last // 2, names.index(n)])
-                for n in ("Hips", "UpperLeg_L", "UpperLeg_R")
+                n: rounded(walk.rotations[mid, names.index(n)]) for n in ("Hips", "UpperLeg_L", "UpperLeg_R")
             },
         },
-        {"frame": last, "root_position": root_at(last)},
+        {"frame": last, "root_position": rounded(walk.root_positions[last])},
     ]
     (HERE / "keyframes_partial.json").write_text(json.dumps({**base, "keyframes": partial}, indent=1))
-    for name, m in (("motion_a", motion), ("motion_b", other)):
+    for name, m in (("motion_a", walk), ("motion_b", other)):
         save_motion(m, HERE / f"{name}.json")
         save_motion(m.to_units("cm"), HERE / f"{name}.bvh")
     print("wrote", ", ".join(sorted(p.name for p in HERE.iterdir() if p.suffix in (".json", ".bvh"))))

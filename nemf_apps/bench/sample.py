@@ -16,7 +16,10 @@ deviation:
   different motion groups, so train and test differ more than two halves of one split);
 - diversity (mean feature distance between two random halves) of the samples and of the test clips;
 - foot skating (cm per frame, docs/benchmarks.md section 5, the profile's ankle and toe thresholds) of the
-  samples and of the test clips, from world joint positions.
+  samples and of the test clips, from world joint positions;
+- mean horizontal root speed (m/s; the two axes other than the skeleton's up axis, frame-to-frame root
+  displacement times fps, averaged over all frames of all clips) of the samples and of the test clips,
+  and the ratio of the samples' mean to the test clips'.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from nemf_core.features.representation import compute_features
 from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.model.decoding import decode_tensors
 from nemf_core.motion.kinematics import forward_kinematics
+from nemf_core.motion.ops import up_index
 from nemf_core.rotations import quat_to_matrix
 from nemf_core.tasks.sample import sample_latents
 from nemf_core.training.data import load_clips
@@ -53,6 +57,19 @@ def skating(model: NeMFModel, positions: torch.Tensor) -> torch.Tensor:
     return foot_skating(
         positions, foot_indices(model.skeleton, prof), prof.contact_heights, model.skeleton.up_axis
     )
+
+
+def root_speed(root_positions: torch.Tensor, fps: float, up_axis: str) -> torch.Tensor:
+    """Mean horizontal root speed (B,) in m/s of root positions (B, T, 3) in metres, T >= 2: the norm of the
+    frame-to-frame displacement on the two axes other than ``up_axis``, times ``fps``, averaged over frames."""
+    horizontal = [i for i in range(3) if i != up_index(up_axis)]
+    step = root_positions[:, 1:, horizontal] - root_positions[:, :-1, horizontal]
+    return step.norm(dim=-1).mean(dim=1) * fps
+
+
+def speed(model: NeMFModel, positions: torch.Tensor) -> torch.Tensor:
+    """Mean horizontal root speed (B,) in m/s of world joint positions (B, T, J, 3) in metres (joint 0, the root)."""
+    return root_speed(positions[:, :, 0], model.fps, model.skeleton.up_axis)
 
 
 def sample_clips(model: NeMFModel, count: int, seed: int) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
@@ -124,8 +141,9 @@ def benchmark_sampling(
     ``fid`` maps ``<set>_vs_<ref>`` to its statistics, for the sets ``samples`` and each split with at
     least ``count`` clips, and the references ``reference`` and ``train`` (``count`` random clips of
     each); a split against itself compares two disjoint random subsets of min(count, N // 2) clips.
-    ``diversity`` and ``foot_skating_cm`` map ``samples`` and ``reference`` (the seed's ``count``
-    reference clips) to theirs.
+    ``diversity``, ``foot_skating_cm`` and ``root_speed`` (m/s) map ``samples`` and ``reference`` (the
+    seed's ``count`` reference clips) to theirs; ``root_speed_ratio`` is the samples' mean root speed over
+    the reference clips' (None where theirs is 0).
     """
     check_compatible(model, feature_ae, dataset)
     sizes = {s: int(dataset.manifest["clips"].get(s, 0)) for s in SPLITS}
@@ -156,9 +174,10 @@ def benchmark_sampling(
         values["diversity/samples"] = diversity(sets["samples"], gen)
         values[f"diversity/{reference}"] = diversity(sets[reference], gen)
         values["foot_skating_cm/samples"] = float(skating(model, positions).mean())
-        values[f"foot_skating_cm/{reference}"] = float(
-            skating(model, data[reference]["positions"][picks[reference]]).mean()
-        )
+        ref_positions = data[reference]["positions"][picks[reference]]
+        values[f"foot_skating_cm/{reference}"] = float(skating(model, ref_positions).mean())
+        values["root_speed/samples"] = float(speed(model, positions).mean())
+        values[f"root_speed/{reference}"] = float(speed(model, ref_positions).mean())
         for k, v in values.items():
             rows.setdefault(k, []).append(v)
     out: dict = {
@@ -173,4 +192,7 @@ def benchmark_sampling(
     for key, values in rows.items():
         group, name = key.split("/")
         out.setdefault(group, {})[name] = _mean_std(values)
+    speeds = out["root_speed"]
+    ref_speed = speeds[reference]["mean"]
+    out["root_speed_ratio"] = speeds["samples"]["mean"] / ref_speed if ref_speed > 0 else None
     return out

@@ -1,4 +1,4 @@
-"""``nemf bench sample``: FID, diversity and foot skating of prior samples (docs/benchmarks.md section 4)."""
+"""``nemf bench sample``: FID, diversity, foot skating and root speed of prior samples (docs/benchmarks.md section 4)."""
 
 from __future__ import annotations
 
@@ -36,13 +36,15 @@ def format_table(res: dict) -> list[str]:
         ]
         if any(not c.startswith("n/a") for c in cells):
             lines.append(f"| {s} clips ({n}) | " + " | ".join(cells) + " |")
-    div, skate = res["diversity"], res["foot_skating_cm"]
+    div, skate, speed = res["diversity"], res["foot_skating_cm"], res["root_speed"]
+    ratio = "n/a" if res["root_speed_ratio"] is None else f"{res['root_speed_ratio']:.2f}x"
     lines += [
         "",
-        "| motions | diversity | foot skating (cm/frame) |",
-        "|---|---|---|",
-        f"| prior samples | {_cell(div['samples'])} | {_cell(skate['samples'], 3)} |",
-        f"| {ref} clips | {_cell(div[ref])} | {_cell(skate[ref], 3)} |",
+        "| motions | diversity | foot skating (cm/frame) | root speed (m/s) |",
+        "|---|---|---|---|",
+        f"| prior samples | {_cell(div['samples'])} | {_cell(skate['samples'], 3)} | {_cell(speed['samples'])} |",
+        f"| {ref} clips | {_cell(div[ref])} | {_cell(skate[ref], 3)} | {_cell(speed[ref])} |",
+        f"samples move at {ratio} of the {ref} clips' mean root speed",
     ]
     return lines
 
@@ -65,7 +67,7 @@ def sample(
     threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
 ) -> None:
-    """FID and diversity of prior samples in feature auto-encoder latents, and their foot skating, against test clips."""
+    """FID and diversity of prior samples in feature auto-encoder latents, and their foot skating and root speed, against test clips."""
     import torch
 
     from nemf_apps.bench.sample import benchmark_sampling

@@ -164,9 +164,12 @@ def read_metadata(path: str | Path) -> dict:
 def load_checkpoint(
     path: str | Path | None = None, parts: tuple[str, ...] = PARTS, device: str = "cpu"
 ) -> NeMFModel:
-    """Load a checkpoint (the bundled default when ``path`` is None) with the requested parts."""
+    """Load a checkpoint (the bundled default when ``path`` is None) with the requested parts (an
+    integrated model, ``ModelConfig.integrated``, has no GMP and needs none)."""
     path = Path(path) if path is not None else DEFAULT_CHECKPOINT
     meta = read_metadata(path)
+    if meta["config"].get("integrated"):
+        parts = tuple(p for p in parts if p != "gmp")
     missing = [p for p in parts if p not in meta["parts"]]
     if missing:
         raise CheckpointError(f"{path}: has parts {meta['parts']}, not {missing}")

@@ -39,6 +39,10 @@ class ModelConfig:
     gmp_conv_channels: tuple[int, ...] = (512, 256, 256, 128)
     gmp_kernel: int = 15
     gmp_conv_kernel: int | None = None
+    integrated: bool = False
+    """The supplement's integrated model (section 1.1): the field's global head also predicts the root's
+    velocity and height (integrated like the GMP's), the root encoder also reads them, and no GMP is
+    used. An ablation: the paper reports it slides in in-betweening."""
 
     def __post_init__(self) -> None:
         blocks = len(self.encoder_channels)

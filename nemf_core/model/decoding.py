@@ -27,9 +27,27 @@ def _rotations(
     """Decoded (local rotations, pelvis-frame global rotations), each (B, T, J, 3, 3), at times t (T,)
     (``rotations_from_outputs`` as one autograd node, ``fused.kinematics``); ``bf16`` runs the field
     under bfloat16 autocast, the rotations are float32."""
+    return _field_outputs(model, z_local, z_global, t, bf16)[:2]
+
+
+def _field_outputs(
+    model: NeMFModel, z_local, z_global, t, bf16: bool = False
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """(local rotations, global rotations) of :func:`_rotations`, and an integrated model's normalized
+    root velocity and height (B, T, 4) from its global head (None for a model with a GMP)."""
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        rot6, root6 = model.prior.decode(z_local, z_global, t)
-    return decoded_rotations(rot6.float(), root6.float(), model.skeleton.parents)
+        rot6, glob = model.prior.decode(z_local, z_global, t)
+    local_R, G = decoded_rotations(rot6.float(), glob[..., :6].float(), model.skeleton.parents)
+    return local_R, G, (glob[..., 6:].float() if model.config.integrated else None)
+
+
+def _integrated_path(model: NeMFModel, root_out: torch.Tensor, fps: float, start) -> torch.Tensor:
+    """Root positions (B, T, 3) of an integrated model from its global head's normalized root velocity
+    and height (B, T, 4), integrated as the GMP's are."""
+    norm = model.normalizer
+    vel = norm.denormalize("root_velocity", root_out[..., :3])
+    height = norm.denormalize("root_height", root_out[..., 3:4])
+    return integrate_root_velocity(vel, height, fps, model.skeleton.up_axis, start)
 
 
 def _offsets(model: NeMFModel, like: torch.Tensor) -> torch.Tensor:
@@ -76,8 +94,12 @@ def decode_kinematics(
     ``contacts`` also returns the GMP's contact logits (B, T, C), fifth."""
     n = frames or model.clip_length
     t = clip_times(n, model.clip_length, device=z_local.device)
-    local_R, G = _rotations(model, z_local, z_global, t, bf16)
+    local_R, G, root_out = _field_outputs(model, z_local, z_global, t, bf16)
     P = positions_from_global_rotations(G, _offsets(model, G), model.skeleton.parents)
+    if root_out is not None:  # an integrated model: no GMP, so no contact predictions either
+        if contacts:
+            raise ValueError("an integrated model has no GMP to predict foot contacts")
+        return local_R, _integrated_path(model, root_out, model.fps, start), G, P
     root, logits = _gmp_outputs(model, local_R, model.fps, start, kinematics=(G, P), bf16=bf16)
     return (local_R, root, G, P, logits) if contacts else (local_R, root, G, P)
 
@@ -106,8 +128,11 @@ def decode_tensors(
         return decode_kinematics(model, z_local, z_global, start, n)[:2]
     t = clip_times(n, L, step=model.fps / fps, device=z_local.device)
     local_R = _local_rotations(model, z_local, z_global, t)
-    base = _local_rotations(model, z_local, z_global, clip_times(n, L, device=z_local.device))
-    path = _gmp_translation(model, base, model.fps, start)  # (B, n, 3) at the model's rate
+    base, _, root_out = _field_outputs(model, z_local, z_global, clip_times(n, L, device=z_local.device))
+    if root_out is not None:
+        path = _integrated_path(model, root_out, model.fps, start)
+    else:
+        path = _gmp_translation(model, base, model.fps, start)  # (B, n, 3) at the model's rate
     src = torch.arange(t.shape[0], dtype=torch.float64, device=t.device) * (model.fps / fps)
     i0 = src.floor().long().clamp(min=0, max=max(n - 2, 0))
     w = (src - i0).to(path.dtype)[None, :, None]

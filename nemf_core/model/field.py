@@ -35,6 +35,11 @@ def clip_times(
     return (2.0 * i / clip_length - 1.0).to(dtype)
 
 
+GLOBAL_OUTPUTS_INTEGRATED = 10
+"""Global head outputs of an integrated model: root orientation (6D), then the normalized root velocity
+(3) and height (1)."""
+
+
 class FieldLayer(nn.Module):
     """LayerNorm(ReLU) of per-frame Linear plus a per-sequence latent term."""
 
@@ -57,7 +62,8 @@ class FieldLayer(nn.Module):
 
 class MotionField(nn.Module):
     """Decoder: times (B, T) and latents z_l (B, Zl), z_g (B, Zg) -> 6D global rotations (B, T, J, 6)
-    in the pelvis frame and root orientation (B, T, 6).
+    in the pelvis frame and root orientation (B, T, 6) (an integrated model's: (B, T, 10), the
+    orientation then the normalized root velocity and height).
 
     With frozen weights (TTO, decoding) the forward goes through ``fused.field``: the same function as
     one autograd node (``nemf_core.model.fused`` says when, and how to turn it off)."""
@@ -75,7 +81,7 @@ class MotionField(nn.Module):
             layers.append(FieldLayer(frame_in, latent_in, W))
         self.layers = nn.ModuleList(layers)
         self.local_head = nn.Linear(W, num_joints * 6)
-        self.global_head = nn.Linear(W, 6)
+        self.global_head = nn.Linear(W, GLOBAL_OUTPUTS_INTEGRATED if cfg.integrated else 6)
 
     def latent_inputs(self, z_local: torch.Tensor, z_global: torch.Tensor) -> list[torch.Tensor]:
         both = torch.cat([z_local, z_global], dim=-1)

@@ -24,17 +24,24 @@ class NeMFPrior(nn.Module):
         self.cfg = cfg
         self.normalizer = normalizer
         self.local_encoder = LocalEncoder(parents, cfg)
-        self.root_encoder = RootEncoder(cfg)
+        self.root_encoder = RootEncoder(cfg, 10 if cfg.integrated else 6)
         self.field = MotionField(len(parents), cfg)
 
     def forward(
-        self, local: torch.Tensor, root_orientation: torch.Tensor, sample: bool = True
+        self,
+        local: torch.Tensor,
+        root_orientation: torch.Tensor,
+        sample: bool = True,
+        root_velocity: torch.Tensor | None = None,
+        root_height: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, ...]:
         """Encode, draw z (the means when ``sample`` is False) and decode at the clip's frames.
 
-        Returns (rot6 (B, L, J, 6), root6 (B, L, 6), mu_l, logvar_l, mu_g, logvar_g).
+        Returns (rot6 (B, L, J, 6), root6 (B, L, 6), mu_l, logvar_l, mu_g, logvar_g); an integrated
+        model (which also encodes root velocity (B, L, 3) and height (B, L, 1)) returns its global
+        output (B, L, 10) in place of root6.
         """
-        mu_l, logvar_l, mu_g, logvar_g = self.encode(local, root_orientation)
+        mu_l, logvar_l, mu_g, logvar_g = self.encode(local, root_orientation, root_velocity, root_height)
         z_l, z_g = mu_l, mu_g
         if sample:
             z_l = mu_l + torch.randn_like(mu_l) * (0.5 * logvar_l).exp()
@@ -42,9 +49,29 @@ class NeMFPrior(nn.Module):
         rot6, root6 = self.decode(z_l, z_g)
         return rot6, root6, mu_l, logvar_l, mu_g, logvar_g
 
-    def encode(self, local: torch.Tensor, root_orientation: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def encode(
+        self,
+        local: torch.Tensor,
+        root_orientation: torch.Tensor,
+        root_velocity: torch.Tensor | None = None,
+        root_height: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, ...]:
+        """(mu_l, logvar_l, mu_g, logvar_g) of raw features; root velocity and height only for an
+        integrated model (``cfg.integrated``), which needs them."""
         mu_l, logvar_l = self.local_encoder(self.normalizer.normalize("local", local))
-        mu_g, logvar_g = self.root_encoder(self.normalizer.normalize("root_orientation", root_orientation))
+        root = self.normalizer.normalize("root_orientation", root_orientation)
+        if self.cfg.integrated:
+            if root_velocity is None or root_height is None:
+                raise ValueError("an integrated model encodes root velocity and height too")
+            root = torch.cat(
+                [
+                    root,
+                    self.normalizer.normalize("root_velocity", root_velocity),
+                    self.normalizer.normalize("root_height", root_height),
+                ],
+                dim=-1,
+            )
+        mu_g, logvar_g = self.root_encoder(root)
         return mu_l, logvar_l, mu_g, logvar_g
 
     def decode(

@@ -181,7 +181,7 @@ def decodes_clipwise(
         and frames >= 2
         and torch.get_num_threads() == 1
         and fused_field.applies(model.prior.field, z_local, z_global)
-        and fused_gmp.applies(model.gmp, z_local)  # its input has the latents' dtype
+        and (model.gmp is None or fused_gmp.applies(model.gmp, z_local))  # its input: the latents' dtype
     )
     return not together
 

@@ -109,6 +109,9 @@ def encode(model: NeMFModel, local_R: torch.Tensor, root: torch.Tensor) -> tuple
     must not depend on the clips beside it."""
     sk = model.skeleton
     feats = compute_features(local_R, root, sk, model.profile, model.fps)
+    parts = [feats.local, feats.root_orientation]
+    if model.config.integrated:
+        parts += [feats.root_velocity, feats.root_height]
     with torch.no_grad():
-        clips = [model.prior.encode(*f) for f in zip(feats.local.split(1), feats.root_orientation.split(1))]
+        clips = [model.prior.encode(*f) for f in zip(*(x.split(1) for x in parts))]
     return torch.cat([c[0] for c in clips]), torch.cat([c[2] for c in clips])  # the means of z_l, z_g

@@ -53,6 +53,24 @@ def prior_losses(
     }
 
 
+def integrated_losses(
+    root_out: torch.Tensor, batch: dict[str, torch.Tensor], normalizer, fps: float, up_axis: str
+) -> dict[str, torch.Tensor]:
+    """An integrated model's root terms, as the GMP's (:func:`gmp_losses` without contacts): its global
+    head's normalized root velocity and height (B, T, 4) against the clip's."""
+    out = {
+        "velocity": normalizer.denormalize("root_velocity", root_out[..., :3].float()),
+        "height": normalizer.denormalize("root_height", root_out[..., 3:4].float()),
+    }
+    vel, height = out["velocity"], out["height"]
+    trans = integrate_root_velocity(vel, height, fps, up_axis, batch["root_positions"][:, 0])
+    return {
+        "vel": (vel - batch["root_velocity"]).abs().mean(),
+        "trans": (trans - batch["root_positions"]).abs().mean(),
+        "height": (height - batch["root_height"]).abs().mean(),
+    }
+
+
 def gmp_losses(
     out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], fps: float, up_axis: str
 ) -> dict[str, torch.Tensor]:

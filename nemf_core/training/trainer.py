@@ -15,7 +15,7 @@ import csv
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -28,7 +28,7 @@ from nemf_core.model.checkpoint import build_networks, git_commit, save_checkpoi
 from nemf_core.model.config import ModelConfig, TrainConfig
 from nemf_core.training.data import iterate_batches, load_clips
 from nemf_core.training.keyframes import KeyframeStep, warm_started
-from nemf_core.training.losses import gmp_losses, kl_divergence, kl_weight, prior_losses
+from nemf_core.training.losses import gmp_losses, integrated_losses, kl_divergence, kl_weight, prior_losses
 
 KINDS = ("prior", "gmp", "keyframe_encoder")
 
@@ -68,7 +68,10 @@ def _base_model(run: Run, dataset: DatasetFolder):
 
 
 def _load_init(module: torch.nn.Module, run: Run) -> None:
-    """Start from the ``run.kind`` weights of ``run.init``, which must have this run's config."""
+    """Start from the ``run.kind`` weights of ``run.init``, which must have this run's config, or, for an
+    integrated prior (``ModelConfig.integrated``), the config of the separate prior it grows from: its
+    extra inputs and outputs (the root encoder's velocity and height channels, zero; the global head's
+    velocity and height rows, as initialized) are added to the separate prior's weights."""
     from safetensors.torch import load_file
 
     from nemf_core.model.checkpoint import read_metadata
@@ -76,16 +79,32 @@ def _load_init(module: torch.nn.Module, run: Run) -> None:
     meta = read_metadata(run.init)
     if run.kind not in meta["parts"]:
         raise ValueError(f"{run.init} has no {run.kind} to start from (parts {meta['parts']})")
-    if ModelConfig.from_dict(meta["config"]) != run.model:
+    theirs = ModelConfig.from_dict(meta["config"])
+    grows = run.kind == "prior" and run.model.integrated and not theirs.integrated
+    if (replace(theirs, integrated=True) if grows else theirs) != run.model:
         raise ValueError(f"{run.init} was trained with another model config than this run's")
     prefix = run.kind + "."
     state = {k[len(prefix) :]: v.float() for k, v in load_file(str(run.init)).items() if k.startswith(prefix)}
+    if grows:
+        own = module.state_dict()
+        for key, value in state.items():
+            if own[key].shape != value.shape:  # a wider input (dim 1) or output (dim 0)
+                grown = own[key].clone() if key.startswith("field.global_head") else own[key].zero_()
+                grown[tuple(slice(0, n) for n in value.shape)] = value
+                state[key] = grown
     module.load_state_dict(state)
 
 
 def _weighted_total(kind: str, terms: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
     if kind == "prior":
-        return cfg.lambda_rot * terms["rot"] + cfg.lambda_ori * terms["ori"] + cfg.lambda_pos * terms["pos"]
+        total = cfg.lambda_rot * terms["rot"] + cfg.lambda_ori * terms["ori"] + cfg.lambda_pos * terms["pos"]
+        if "vel" in terms:  # an integrated model: the GMP's terms too
+            total = total + (
+                cfg.gmp_lambda_vel * terms["vel"]
+                + cfg.gmp_lambda_trans * terms["trans"]
+                + cfg.gmp_lambda_height * terms["height"]
+            )
+        return total
     if kind == "keyframe_encoder":
         return (
             cfg.lambda_rot * terms["rot"]
@@ -109,18 +128,26 @@ class _Step:
         sk = dataset.skeleton
         self.parents, self.fps, self.up = sk.parents, dataset.fps, sk.up_axis
         self.offsets = torch.as_tensor(sk.offsets, dtype=torch.float32, device=run.device)
+        inner = getattr(module, "module", module)  # under DistributedDataParallel
+        self.normalizer = getattr(inner, "normalizer", None)
 
     def terms(self, batch: dict[str, torch.Tensor], sample: bool) -> dict[str, torch.Tensor]:
         cfg = self.run.train
         with torch.autocast(self.run.device.split(":")[0], dtype=torch.bfloat16, enabled=cfg.bf16):
             if self.run.kind == "prior":
                 rot6, root6, mu_l, lv_l, mu_g, lv_g = self.module(
-                    batch["local"], batch["root_orientation"], sample=sample
+                    batch["local"],
+                    batch["root_orientation"],
+                    sample=sample,
+                    root_velocity=batch["root_velocity"],
+                    root_height=batch["root_height"],
                 )
             else:
                 out = self.module(batch["local"])
         if self.run.kind == "prior":
-            terms = prior_losses(rot6, root6, batch, self.offsets, self.parents)
+            terms = prior_losses(rot6, root6[..., :6], batch, self.offsets, self.parents)
+            if self.run.model.integrated:
+                terms.update(integrated_losses(root6[..., 6:], batch, self.normalizer, self.fps, self.up))
             terms["kl"] = kl_divergence(mu_l.float(), lv_l.float()) + kl_divergence(
                 mu_g.float(), lv_g.float()
             )
