@@ -40,7 +40,7 @@ from nemf_core.motion.kinematics import forward_kinematics
 from nemf_core.motion.ops import heading_angles, up_index, yaw_matrix
 from nemf_core.optimization import TTOConfig
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
-from nemf_core.tasks.inbetween import STARTS, default_iterations, inbetween_tensors
+from nemf_core.tasks.inbetween import STARTS, default_config, inbetween_tensors
 
 WINDOW, OFFSET, CONTEXT = 65, 40, 10
 """LAFAN1 protocol: window length and spacing (frames), and context frames."""
@@ -173,7 +173,7 @@ def nemf_completion(
 
 # ---------------------------------------------------------------- method specs
 
-SPEC_KEYS = ("start", "iterations", "contact", "lock", "checkpoint", "label")
+SPEC_KEYS = ("start", "iterations", "lr", "contact", "lock", "checkpoint", "label")
 """The keys of a NeMF variant's spec."""
 
 
@@ -190,7 +190,8 @@ class MethodSpec:
     kind: str = "NeMF"
     start: str | None = None
     iterations: int | None = None
-    contact: float = 0.0
+    lr: float | None = None
+    contact: float | None = None
     lock: bool = False
     checkpoint: Path | None = None
     label: str | None = None
@@ -199,7 +200,8 @@ class MethodSpec:
 def parse_method(text: str) -> MethodSpec:
     """A method spec: ``Interp``, ``Zero-Vel``, ``NeMF`` (the defaults), or comma-separated ``key=value``
     pairs of a NeMF variant, keys :data:`SPEC_KEYS`: ``start=auto|encoder|slerp``, ``iterations=N``,
-    ``contact=W`` (TTOConfig.lambda_contact), ``lock=0|1`` (foot lock after the optimization),
+    ``lr=X`` (TTOConfig.lr), ``contact=W`` (TTOConfig.lambda_contact; unset keys take the model's
+    in-betweening defaults, ``tasks.inbetween.default_config``), ``lock=0|1`` (foot lock afterwards),
     ``checkpoint=PATH``, ``label=TEXT``. MethodSpecError names the spec and the bad key."""
     spec = text.strip()
     for name in (*BASELINES, "NeMF"):
@@ -239,7 +241,7 @@ def _spec_value(text: str, key: str, value: str):
         if n < 0:
             raise bad("a whole number >= 0")
         return n
-    if key == "contact":
+    if key in ("contact", "lr"):
         try:
             w = float(value)
         except ValueError:
@@ -278,7 +280,7 @@ class Variant:
         if not self.is_nemf:
             return self.label
         assert self.config is not None
-        parts = [f"start={self.start}", f"iterations={self.config.iterations}"]
+        parts = [f"start={self.start}", f"iterations={self.config.iterations}", f"lr={self.config.lr:g}"]
         if self.config.lambda_contact:
             parts.append(f"contact={self.config.lambda_contact:g}")
         if self.lock:
@@ -326,14 +328,21 @@ def resolve_methods(
             name = checkpoint_key(spec.checkpoint if own else checkpoint).name
             raise MethodSpecError(f"method {spec.text!r}: start=encoder, but {name} has no keyframe encoder")
         n = spec.iterations if spec.iterations is not None else iterations
-        n = default_iterations(model) if n is None else n
-        cfg = replace(TTOConfig(), iterations=n, bf16=bf16, lambda_contact=spec.contact)
+        base = default_config(model)
+        n = base.iterations if n is None else n
+        cfg = replace(base, iterations=n, bf16=bf16)
+        if spec.contact is not None:
+            cfg = replace(cfg, lambda_contact=spec.contact)
+        if spec.lr is not None:
+            cfg = replace(cfg, lr=spec.lr)
         label = spec.label
         if label is None:
             label = "NeMF"
             if spec.start is not None or spec.iterations is not None:
                 label += f" {start}+{n}"
-            if spec.contact:
+            if spec.lr is not None:
+                label += f" lr{spec.lr:g}"
+            if spec.contact is not None:
                 label += "+contact" if spec.contact == 1 else f"+contact{spec.contact:g}"
             if spec.lock:
                 label += "+lock"

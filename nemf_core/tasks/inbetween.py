@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 
 from nemf_core.errors import TaskInputError
@@ -24,7 +26,6 @@ from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import face_forward_tensors
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ClipProgressCallback, ProgressCallback, task_config
-from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
 from nemf_core.tasks.common import encode, pad_to_clip
 from nemf_core.tasks.lengths import check_keyframe_lengths
@@ -34,12 +35,25 @@ STARTS = ("auto", "encoder", "slerp")
 encoding of the SLERP/LERP fill) or ``auto`` (the encoder where the checkpoint has one)."""
 
 
-def default_iterations(model: NeMFModel) -> int:
-    """The in-betweening iteration count of a model: the one chosen for its keyframe encoder (stored in
-    the checkpoint as ``inbetween.iterations``) where it has one, else ``DEFAULT_ITERATIONS``."""
+INBETWEEN_SETTINGS = {"iterations": "iterations", "lr": "lr", "contact": "lambda_contact"}
+"""The checkpoint's ``inbetween`` metadata keys (chosen with ``nemf bench inbetween`` for its keyframe
+encoder) and the TTOConfig fields they set."""
+
+
+def default_config(model: NeMFModel) -> TTOConfig:
+    """The in-betweening settings of a model: ``TTOConfig()`` with, where the model has a keyframe
+    encoder, the iteration count, learning rate and contact weight chosen for it (the checkpoint's
+    ``inbetween`` metadata, ``INBETWEEN_SETTINGS``)."""
     if model.keyframe_encoder is None:
-        return DEFAULT_ITERATIONS
-    return int(model.metadata.get("inbetween", {}).get("iterations", DEFAULT_ITERATIONS))
+        return TTOConfig()
+    chosen = model.metadata.get("inbetween", {})
+    return replace(TTOConfig(), **{f: chosen[k] for k, f in INBETWEEN_SETTINGS.items() if k in chosen})
+
+
+def default_iterations(model: NeMFModel) -> int:
+    """The in-betweening iteration count of a model (:func:`default_config`): the one chosen for its
+    keyframe encoder where it has one, else ``DEFAULT_ITERATIONS``."""
+    return default_config(model).iterations
 
 
 def uses_encoder(model: NeMFModel, start: str) -> bool:
@@ -282,7 +296,7 @@ def inbetween_batch(
             raise TaskInputError(f"keyframes are at {kf.fps:g} fps; this model works at {model.fps:g} fps")
         model.check_skeleton(kf.skeleton)
         check_keyframe_lengths(kf)
-    cfg = task_config(config, iterations, TTOConfig(iterations=default_iterations(model)))
+    cfg = task_config(config, iterations, default_config(model))
     parts = [keyframe_tensors(kf) for kf in keyframe_sets]
     keys = [
         Motion(kf.skeleton, q[0].numpy(), r[0].numpy(), kf.fps).to_units("m")

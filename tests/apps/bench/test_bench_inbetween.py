@@ -117,14 +117,16 @@ def test_specs_parse_with_their_defaults():
     assert bench.parse_method("Interp").kind == "Interp"
     assert bench.parse_method("zero-vel").kind == "Zero-Vel"
     nemf = bench.parse_method("NeMF")
-    assert (nemf.kind, nemf.start, nemf.iterations, nemf.contact, nemf.lock, nemf.checkpoint) == (
+    assert (nemf.kind, nemf.start, nemf.iterations, nemf.lr, nemf.contact, nemf.lock, nemf.checkpoint) == (
         "NeMF",
         None,
         None,
-        0.0,
+        None,  # unset: the model's in-betweening defaults
+        None,
         False,
         None,
     )
+    assert bench.parse_method("lr=0.02").lr == 0.02
     s = bench.parse_method(
         "start=slerp, iterations=600,contact=0.5,lock=1,checkpoint=m/x.safetensors,label=Mine"
     )
@@ -198,7 +200,7 @@ def test_labels_iterations_and_one_load_per_checkpoint(model, tiny_checkpoint, t
     assert nemf["NeMF"].config.iterations == DEFAULT_ITERATIONS  # the model's default (no encoder)
     assert nemf["NeMF auto+3+contact"].config.lambda_contact == 1.0
     assert nemf["NeMF+contact0.5+lock"].lock is True and nemf["NeMF slerp+50"].lock is False
-    assert nemf["NeMF slerp+50"].describe() == "start=slerp,iterations=50"
+    assert nemf["NeMF slerp+50"].describe() == "start=slerp,iterations=50,lr=0.1"
     assert nemf["Mine"].checkpoint == other and nemf["NeMF"].checkpoint is None
     # --iterations is the default of the variants that give none
     again = bench.resolve_methods([bench.parse_method(s) for s in specs[2:4]], load, tiny_checkpoint, 9)
@@ -333,7 +335,7 @@ def test_the_command_compares_variants_and_writes_csv_and_json(tiny_dataset, tin
     r = run_cli(*common, *methods, "--csv", out)
     assert r.exit_code == 0, r.output
     assert "batches of 2, 1 threads, fp32 TTO" in r.stdout
-    assert "NeMF slerp+1: start=slerp,iterations=1; Three: start=auto,iterations=3" in r.stdout
+    assert "NeMF slerp+1: start=slerp,iterations=1,lr=0.1; Three: start=auto,iterations=3,lr=0.1" in r.stdout
     assert "| NeMF slerp+1 | x" in r.stdout and "| Three | x" in r.stdout  # the ratio table
     assert "| gap 10 | Three |" in r.stdout and "| keyframes every 20 | ground truth |" in r.stdout
     rows = list(csv.DictReader(out.open()))
