@@ -340,7 +340,7 @@ def test_the_command_compares_variants_and_writes_csv_and_json(tiny_dataset, tin
     assert "| gap 10 | Three |" in r.stdout and "| keyframes every 20 | ground truth |" in r.stdout
     rows = list(csv.DictReader(out.open()))
     assert {row["method"] for row in rows} == {"Interp", "NeMF slerp+1", "Three", "Ground truth"}
-    assert {row["spec"] for row in rows if row["method"] == "Three"} == {"start=auto,iterations=3"}
+    assert {row["spec"] for row in rows if row["method"] == "Three"} == {"start=auto,iterations=3,lr=0.1"}
     lafan = [row for row in rows if row["protocol"] == "lafan1"]
     assert len(lafan) == 2 * 4
     assert all(float(row["foot_skating_cm"]) >= 0 for row in lafan)
