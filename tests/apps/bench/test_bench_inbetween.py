@@ -355,7 +355,7 @@ def test_the_command_compares_variants_and_writes_csv_and_json(tiny_dataset, tin
         "NeMF",
         "Ground truth",
     ]
-    assert next(row for row in rows if row["method"] == "NeMF")["spec"] == "start=auto,iterations=1"
+    assert next(row for row in rows if row["method"] == "NeMF")["spec"] == "start=auto,iterations=1,lr=0.1"
 
 
 def test_the_command_refuses_a_bad_spec_naming_its_key(tiny_dataset, tiny_checkpoint):
