@@ -10,6 +10,7 @@ from __future__ import annotations
 import statistics
 import time
 from contextlib import contextmanager, nullcontext
+from dataclasses import replace
 
 import torch
 
@@ -17,7 +18,7 @@ from nemf_core.model import fused
 from nemf_core.model.checkpoint import NeMFModel, build_networks
 from nemf_core.model.config import ModelConfig
 from nemf_core.model.decoding import decode_tensors
-from nemf_core.optimization import DEFAULT_ITERATIONS, Targets, TTOConfig
+from nemf_core.optimization import Targets, TTOConfig
 from nemf_core.optimization.engine import energy
 from nemf_core.rotations import geodesic_distance, sixd_to_matrix
 from nemf_core.tasks.sample import sample_latents
@@ -79,7 +80,7 @@ def inbetween_seconds(
     model: NeMFModel,
     frames: int = 41,
     context: int = 10,
-    iterations: int = DEFAULT_ITERATIONS,
+    iterations: int | None = None,
     bf16: bool = False,
     repeats: int = 3,
     seed: int = 0,
@@ -88,12 +89,16 @@ def inbetween_seconds(
 ) -> dict[str, float]:
     """Wall seconds of whole in-betweening calls (``inbetween_tensors``) of ``batch`` windows of
     ``frames`` frames, sampled motions keyed LAFAN1-style: full poses on the first ``context`` frames
-    and the last, optimized together. Runs fp32 and, with ``bf16``, bfloat16 autocast, and with
+    and the last, optimized together, with the model's in-betweening settings
+    (``tasks.inbetween.default_config``; ``iterations`` None: its count). Runs fp32 and, with ``bf16``, bfloat16 autocast, and with
     ``autograd_reference`` fp32 through ``autograd_paths``, alternating, ``repeats`` times each; returns
     the medians (``fp32_s``, ``bf16_s``, ``autograd_s``), the mean root distance (m) of the bf16 result
     from the fp32 one, and the largest root distance (m) of the autograd-path result from it."""
     from nemf_core.rotations import matrix_to_quat
-    from nemf_core.tasks.inbetween import inbetween_tensors
+    from nemf_core.tasks.inbetween import default_config, inbetween_tensors
+
+    base = default_config(model)
+    iterations = base.iterations if iterations is None else iterations
 
     z_l, z_g = sample_latents(model, batch, seed=seed)
     with torch.no_grad():
@@ -109,7 +114,7 @@ def inbetween_seconds(
     results = {}
     for _ in range(repeats):
         for m in modes:
-            cfg = TTOConfig(iterations=iterations, bf16=m == "bf16")
+            cfg = replace(base, iterations=iterations, bf16=m == "bf16")
             with autograd_paths(model) if m == "autograd" else nullcontext():
                 t0 = time.perf_counter()
                 results[m] = inbetween_tensors(model, quats, root, rot_mask, root_mask, cfg)

@@ -177,8 +177,9 @@ def speed(
     ] = None,
     repeats: Annotated[int, typer.Option(min=1, help="in-betweening runs per precision (median)")] = 3,
     inbetween_iterations: Annotated[
-        int, typer.Option(min=1, help="TTO iterations of each timed in-betweening")
-    ] = DEFAULT_ITERATIONS,
+        int | None,
+        typer.Option(min=0, help="TTO iterations of each timed in-betweening (default: the model's)"),
+    ] = None,
     inbetween_batches: Annotated[
         str, typer.Option(help="comma-separated numbers of windows optimized together, a row each")
     ] = "1",
@@ -242,10 +243,12 @@ def speed(
             typer.echo(f"| {path} | " + " | ".join(f"{v:.1f}" for v in parts.values()) + " |")
     if inbetween_frames:
         from nemf_apps.bench.tto_speed import inbetween_seconds
+        from nemf_core.tasks.inbetween import default_config
 
         batches = [int(b) for b in inbetween_batches.split(",") if b.strip()]
         typer.echo(
-            f"\nin-betweening {inbetween_frames}-frame windows (10 context frames and the last keyed), {inbetween_iterations} iterations, "
+            f"\nin-betweening {inbetween_frames}-frame windows (10 context frames and the last keyed), "
+            f"{default_config(base).iterations if inbetween_iterations is None else inbetween_iterations} iterations, "
             f"median of {repeats}, {torch.get_num_threads()} threads"
         )
         ref_head = (
