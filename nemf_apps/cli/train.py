@@ -236,14 +236,29 @@ def bundle(
         Path | None,
         typer.Option("--keyframe-encoder", help="best.safetensors of a keyframe-encoder run", exists=True),
     ] = None,
+    inbetween_iterations: Annotated[
+        int | None, typer.Option(min=0, help="in-betweening iterations chosen for the keyframe encoder")
+    ] = None,
+    inbetween_lr: Annotated[
+        float | None, typer.Option(min=0, help="in-betweening learning rate chosen for the keyframe encoder")
+    ] = None,
+    inbetween_contact: Annotated[
+        float | None, typer.Option(min=0, help="in-betweening contact weight chosen for the keyframe encoder")
+    ] = None,
 ) -> None:
-    """Combine a prior and a GMP trained on the same dataset (and a keyframe encoder trained for them)
-    into one checkpoint."""
+    """Combine a prior and a GMP trained on the same dataset (and a keyframe encoder trained for them,
+    with the in-betweening settings chosen for it) into one checkpoint."""
     from nemf_core.model.checkpoint import bundle_checkpoints
 
+    chosen = dict(iterations=inbetween_iterations, lr=inbetween_lr, contact=inbetween_contact)
     with user_errors():
         path = bundle_checkpoints(
-            prior_ckpt, gmp_ckpt, out, half=half, keyframe_encoder_path=keyframe_encoder_ckpt
+            prior_ckpt,
+            gmp_ckpt,
+            out,
+            half=half,
+            keyframe_encoder_path=keyframe_encoder_ckpt,
+            inbetween={k: v for k, v in chosen.items() if v is not None},
         )
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 

@@ -216,11 +216,14 @@ def bundle_checkpoints(
     out: str | Path,
     half: bool = False,
     keyframe_encoder_path: str | Path | None = None,
+    inbetween: dict | None = None,
 ) -> Path:
     """One checkpoint with the prior of one file and the GMP of another, which must share skeleton,
     statistics and config (except the GMP's own sizes, ``gmp_*``, taken from the GMP's file); metadata merges their training configs and metrics.
     ``keyframe_encoder_path``: a checkpoint whose keyframe encoder joins the bundle (it must have been
-    trained on this prior: its file's prior weights must equal the bundle's). ``half`` stores network
+    trained on this prior: its file's prior weights must equal the bundle's); ``inbetween``: the
+    in-betweening settings chosen for it (``tasks.inbetween.INBETWEEN_SETTINGS``: iterations, lr,
+    contact), stored as the ``inbetween`` metadata. ``half`` stores network
     weights as float16 (half the size; they are loaded back into float32), normalization buffers as float32."""
     a, b = read_metadata(prior_path), read_metadata(gmp_path)
     if "prior" not in a["parts"] or "gmp" not in b["parts"]:
@@ -264,8 +267,10 @@ def bundle_checkpoints(
             **meta["train_config"],
             **{k: v for k, v in c["train_config"].items() if k == "keyframe_encoder"},
         }
-        meta["inbetween"] = c.get("inbetween", {})
+        meta["inbetween"] = {**c.get("inbetween", {}), **(inbetween or {})}
         parts.append("keyframe_encoder")
+    elif inbetween:
+        raise CheckpointError("in-betweening settings belong with a keyframe encoder (--keyframe-encoder)")
     if half:
         tensors = {
             k: v.half() if v.is_floating_point() and ".normalizer." not in k else v

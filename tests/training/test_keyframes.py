@@ -60,8 +60,12 @@ def test_the_keyframe_encoder_trains_on_mirrored_clips_and_is_bundled(
         tiny_checkpoint,
         tmp_path / "b.safetensors",
         keyframe_encoder_path=tmp_path / "k" / "best.safetensors",
+        inbetween={"iterations": 40, "lr": 0.03, "contact": 0.5},
     )
-    assert load_checkpoint(bundled).keyframe_encoder is not None
+    from nemf_core.tasks.inbetween import default_config
+
+    cfg = default_config(load_checkpoint(bundled))
+    assert (cfg.iterations, cfg.lr, cfg.lambda_contact) == (40, 0.03, 0.5)
 
 
 def test_an_encoder_for_another_prior_is_refused_in_a_bundle(tiny_dataset, tiny_checkpoint, tmp_path):
