@@ -69,7 +69,7 @@ class LoadConfig:
     duration_s: float | None = 30.0
     requests: int | None = None
     mix: tuple[tuple[str, int], ...] = (("sample", 1), ("inbetween", 1))  # (kind, weight)
-    iterations: int = 50  # TTO iterations of each in-betweening job
+    iterations: int | None = 50  # TTO iterations of each in-betweening job (None: the model's default)
     retry_cap_s: float = 1.0  # longest wait after a 429, in seconds
     job_wait_s: float = 600.0  # how long a client follows one accepted job, in seconds
     hostile: HostileMix | None = None  # hostile clients beside the closed-loop ones
@@ -130,13 +130,14 @@ class RequestBodies:
     """The body of each submission: sampling with a fresh seed each time, in-betweening of fixed keyframes."""
 
     keyframes: dict
-    iterations: int
+    iterations: int | None  # None: left out, so the service uses the model's default
     seeds: Iterator[int] = field(default_factory=itertools.count)
 
     def make(self, kind: str) -> dict:
         if kind == "sample":
             return {"count": 1, "seed": next(self.seeds)}
-        return {"keyframes": self.keyframes, "iterations": self.iterations}
+        body = {"keyframes": self.keyframes}
+        return body if self.iterations is None else {**body, "iterations": self.iterations}
 
 
 def run_job_blocking(http: httpx.Client, kind: str, body: dict, timeout_s: float = 300.0) -> dict:
@@ -159,7 +160,7 @@ def run_job_blocking(http: httpx.Client, kind: str, body: dict, timeout_s: float
 
 
 def prepare_bodies(
-    base_url: str, workers: int, keyframes: int = 4, frames: int | None = None, iterations: int = 50
+    base_url: str, workers: int, keyframes: int = 4, frames: int | None = None, iterations: int | None = 50
 ) -> RequestBodies:
     """Sample one motion on the server, take ``keyframes`` poses of it for the in-betweening body, and warm
     the workers up with ``workers`` clients each running one sampling and one 2-iteration in-betweening job."""

@@ -175,7 +175,8 @@ def _print_calm(
         threads = first["threads_per_worker"] or "1 (the default)"
         typer.echo(
             f"\n{w} worker(s) of {threads} thread(s), queue limit {first['queue_limit']}, {bound} per step, mix {mix}; in-betweening "
-            f"{first['iterations']} iterations, {first['keyframes']} keyframes over {first['frames']} frames"
+            f"{first['iterations'] if first['iterations'] is not None else 'the model default'} iterations, "
+            f"{first['keyframes']} keyframes over {first['frames']} frames"
         )
         for line in step_table(mine):
             typer.echo(line)
@@ -206,11 +207,16 @@ def service(
         int | None, typer.Option(min=1, help="submissions per step, all clients together (429s count)")
     ] = None,
     iterations: Annotated[
-        int,
+        int | None,
         typer.Option(
-            min=0, help=f"TTO iterations per in-betweening job (the service default is {DEFAULT_ITERATIONS})"
+            min=0,
+            help="TTO iterations per in-betweening job; --default-iterations leaves the count out, so the "
+            f"service uses the model's (its keyframe encoder's, else {DEFAULT_ITERATIONS})",
         ),
     ] = 50,
+    default_iterations: Annotated[
+        bool, typer.Option("--default-iterations", help="send no iteration count: the model's default")
+    ] = False,
     queue_limit: Annotated[
         int, typer.Option(min=1, help="the server's NEMF_QUEUE_LIMIT; small, so that the queue fills")
     ] = 4,
@@ -258,7 +264,7 @@ def service(
             duration_s=duration,
             requests=requests,
             mix=parse_mix(mix),
-            iterations=iterations,
+            iterations=None if default_iterations else iterations,
             hostile=hostile_mix,
         )
     try:
