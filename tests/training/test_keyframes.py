@@ -99,3 +99,22 @@ def test_prior_training_on_mirrored_clips_from_a_checkpoint_stops_when_validatio
     got = load_checkpoint(tmp_path / "p" / "best.safetensors", parts=("prior",)).prior.state_dict()
     for k in start:
         assert torch.equal(start[k], got[k]), k
+
+
+@pytest.mark.slow
+def test_the_keyframe_encoder_command_trains_for_a_checkpoint(tiny_dataset, tiny_checkpoint, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from nemf_apps.cli import app
+
+    out = tmp_path / "k"
+    args = ["train", "keyframe-encoder", "--base", str(tiny_checkpoint), "--config", "tiny"]
+    args += ["--data", str(tiny_dataset), "--out", str(out), "--epochs", "1", "--threads", "1"]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output.strip().splitlines()[-1])["kind"] == "keyframe_encoder"
+    assert load_checkpoint(out / "best.safetensors").keyframe_encoder is not None
+    missing = CliRunner().invoke(app, ["train", "keyframe-encoder", "--data", str(tiny_dataset)])
+    assert missing.exit_code == 2 and "--base" in missing.output
