@@ -33,6 +33,7 @@ import itertools
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -494,6 +495,61 @@ def served(
                 yield base_url
             finally:
                 _stop(proc)
+
+
+# --- one in-betweening as a client sees it ---------------------------------------------------------
+
+
+def lafan_keyframes(doc: dict, frames: int = 41, context: int = 10) -> dict:
+    """A LAFAN1-style keyframe document from the JSON motion ``doc``: full poses of its first ``context``
+    frames and of frame ``frames - 1``."""
+    if not context < frames <= len(doc["rotations"]):
+        raise ValueError(f"frames must be {context + 1}..{len(doc['rotations'])}, got {frames}")
+    picks = [*range(context), frames - 1]
+    return {
+        "fps": doc["fps"], "length": frames, "joints": doc["joints"], "units": doc["units"],
+        "rotation_format": doc["rotation_format"],
+        "keyframes": [{"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
+                      for f in picks],
+    }  # fmt: skip
+
+
+def client_latency(
+    repeats: int = 5,
+    frames: int = 41,
+    iterations: int | None = None,
+    checkpoint: Path | None = None,
+    threads_per_worker: int | None = None,
+) -> dict:
+    """Seconds of whole in-betweenings as an HTTP client sees them, on a fresh one-worker ``nemf serve``:
+    POST of a LAFAN1-style keyframe body (:func:`lafan_keyframes` of a sampled motion; ``iterations``
+    None: the model's default count), polling every 50 ms until the job ends, and GET of its result;
+    ``repeats`` jobs one after another after a warm-up job. Returns the median and each run's client
+    seconds, and the median of the server's own job time (created to finished)."""
+    with (
+        served(1, 4, checkpoint, threads_per_worker) as base_url,
+        httpx.Client(base_url=base_url, timeout=60.0) as http,
+    ):
+        job = run_job_blocking(http, "sample", {"count": 1, "seed": 12345})
+        motion = http.get(f"/v1/jobs/{job['id']}/result").raise_for_status().json()["motions"][0]
+        body: dict = {"keyframes": lafan_keyframes(motion, frames)}
+        if iterations is not None:
+            body["iterations"] = iterations
+        run_job_blocking(http, "inbetween", body)  # warm-up: the worker's first job loads lazily
+        client, server = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            job = run_job_blocking(http, "inbetween", body)
+            http.get(f"/v1/jobs/{job['id']}/result").raise_for_status()
+            client.append(time.perf_counter() - t0)
+            server.append(_seconds(job["finished_at"]) - _seconds(job["created_at"]))
+    return {
+        "frames": frames,
+        "iterations": iterations,
+        "client_s": statistics.median(client),
+        "runs_s": client,
+        "server_s": statistics.median(server),
+    }
 
 
 # --- the whole benchmark -----------------------------------------------------------------------------

@@ -241,6 +241,14 @@ def service(
     csv_path: Annotated[
         Path | None, typer.Option("--csv", help="also write the rows to this CSV file")
     ] = None,
+    client_latency: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="instead of the load steps: time this many LAFAN1-style in-betweenings (10 context frames "
+            "and a target, --frames long, default 41) from the client's side on one worker",
+        ),
+    ] = None,
     hostile: Annotated[
         str | None,
         typer.Option(
@@ -254,6 +262,33 @@ def service(
     submitting sampling and in-betweening jobs at each concurrency (docs/benchmarks.md section 6)."""
     from nemf_apps.bench.hostile import parse_hostile
     from nemf_apps.bench.service_load import LoadConfig, benchmark_service, parse_mix
+
+    if client_latency is not None:
+        from nemf_apps.bench.service_load import client_latency as measure
+
+        try:
+            r = measure(
+                client_latency,
+                frames or 41,
+                None if default_iterations else iterations,
+                checkpoint,
+                threads_per_worker,
+            )
+        except RuntimeError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(1) from None
+        if as_json:
+            typer.echo(json.dumps(r))
+            return
+        n = r["iterations"] if r["iterations"] is not None else "the model's default"
+        typer.echo(
+            f"in-betweening over HTTP, {r['frames']} frames (10 context frames and a target), {n} iterations, "
+            f"one worker of {threads_per_worker or 1} thread(s): client {r['client_s']:.2f} s (median of "
+            f"{len(r['runs_s'])}: "
+            + ", ".join(f"{x:.2f}" for x in r["runs_s"])
+            + f"), server {r['server_s']:.2f} s"
+        )
+        return
 
     with user_errors():
         worker_counts, clients = _ints(workers, "--workers"), _ints(concurrency, "--concurrency")

@@ -138,3 +138,28 @@ def test_summary_counts_lost_jobs_and_latency_of_succeeded_ones_only():
         1,
     )
     assert row["p50_s"] == 2.0 and row["jobs_per_min"] == 2.0 and row["req_per_s"] == 5 / 60
+
+
+def test_client_latency_times_lafan_style_inbetweenings_end_to_end(tiny_checkpoint):
+    import json
+
+    args = ["bench", "service", "--checkpoint", str(tiny_checkpoint), "--client-latency", "2"]
+    r = runner.invoke(app, [*args, "--iterations", "3", "--json"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output.strip().splitlines()[-1])
+    assert res["frames"] == 41 and res["iterations"] == 3 and len(res["runs_s"]) == 2
+    assert 0 < res["server_s"] <= res["client_s"]
+    r = runner.invoke(app, [*args, "--default-iterations", "--frames", "20"])
+    assert r.exit_code == 0, r.output
+    assert "in-betweening over HTTP, 20 frames" in r.output and "the model's default iterations" in r.output
+
+
+def test_lafan_keyframes_are_the_context_and_the_target():
+    from nemf_apps.bench.service_load import lafan_keyframes
+
+    doc = {"fps": 30, "joints": ["a"], "units": "m", "rotation_format": "quat_wxyz",
+           "rotations": [[[1, 0, 0, 0]]] * 50, "root_positions": [[0, 0, i] for i in range(50)]}  # fmt: skip
+    kf = lafan_keyframes(doc, 41)
+    assert kf["length"] == 41 and [k["frame"] for k in kf["keyframes"]] == [*range(10), 40]
+    with pytest.raises(ValueError, match="frames must be"):
+        lafan_keyframes(doc, 60)
