@@ -210,6 +210,20 @@ def stats_to_json(stats: dict[str, np.ndarray]) -> dict[str, list]:
     return {k: np.asarray(v).tolist() for k, v in stats.items()}
 
 
+def _same(a, b, tol: float = 1e-9) -> bool:
+    """Equal JSON values, numbers within ``tol`` relative (two builds of one dataset can differ in the
+    last bits of a float, e.g. a standing height summed in another order)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k], tol) for k in a)
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y, tol) for x, y in zip(a, b))
+    if isinstance(a, bool) or isinstance(b, bool):
+        return type(a) is type(b) and a == b
+    if isinstance(a, float | int) and isinstance(b, float | int):
+        return abs(a - b) <= tol * max(1.0, abs(a), abs(b))
+    return a == b
+
+
 def bundle_checkpoints(
     prior_path: str | Path,
     gmp_path: str | Path,
@@ -229,7 +243,7 @@ def bundle_checkpoints(
     if "prior" not in a["parts"] or "gmp" not in b["parts"]:
         raise CheckpointError("--prior needs a checkpoint with a prior, --gmp one with a GMP")
     for key in ("skeleton", "profile", "stats", "fps", "clip_length"):
-        if a[key] != b[key]:
+        if not _same(a[key], b[key]):
             raise CheckpointError(
                 f"the two checkpoints differ in {key}; train both on the same dataset and config"
             )

@@ -109,3 +109,14 @@ def test_info_command_prints_the_metadata(saved):
     assert result.exit_code == 0, result.output
     doc = json.loads(result.output)
     assert doc["config"]["decoder_width"] == TINY.decoder_width and "stats" not in doc
+
+
+def test_bundling_tolerates_last_bit_differences_between_two_builds_but_not_real_ones():
+    from nemf_core.model.checkpoint import _same
+
+    a = {"standing_heights": [0.07490863855240831, 0.0], "contact_joints": ["Foot_L", "Toes_L"]}
+    b = {"standing_heights": [0.07490863855240826, 0.0], "contact_joints": ["Foot_L", "Toes_L"]}
+    assert _same(a, b)
+    assert not _same(a, {**b, "standing_heights": [0.0749, 0.0]})
+    assert not _same(a, {**b, "contact_joints": ["Foot_R", "Toes_L"]})
+    assert not _same({"x": True}, {"x": 1})

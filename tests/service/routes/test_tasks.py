@@ -85,7 +85,9 @@ def test_inbetween_keyframes_longer_than_a_clip_with_the_foot_lock(client):
     assert len(out["root_positions"]) == 200
     for f in keys:
         assert out["root_positions"][f] == pytest.approx(doc["root_positions"][f], abs=1e-6)
-    raw = client.post("/v1/inbetween?foot_lock=true&start=slerp&iterations=1", json=keyframes)  # the file as it is
+    raw = client.post(
+        "/v1/inbetween?foot_lock=true&start=slerp&iterations=1", json=keyframes
+    )  # the file as it is
     assert raw.status_code == 202, raw.text
     assert wait_for(client, raw.json()["id"])["status"] == "succeeded"
     r = client.post("/v1/inbetween", json={"keyframes": {**keyframes, "length": 100_000}})
