@@ -224,6 +224,24 @@ def keyframe_encoder(
     )
 
 
+@app.command("latent-prior")
+def latent_prior(
+    checkpoint: Annotated[Path, typer.Option(help="checkpoint with a prior", exists=True, dir_okay=False)],
+    out: Annotated[Path, typer.Option(help="checkpoint to write (may be the same file)")],
+    data: DataOpt = Path("cache/bandai"),
+    mirror: Annotated[
+        bool, typer.Option("--mirror/--no-mirror", help="also fit to the clips' mirror images")
+    ] = False,
+) -> None:
+    """Fit the Gaussian that sampling draws latents from (the mean and covariance of the training clips'
+    encodings) and write the checkpoint with it."""
+    from nemf_core.training.latents import add_latent_prior
+
+    with user_errors():
+        fitted = add_latent_prior(checkpoint, data, out, mirror=mirror)
+    typer.echo(json.dumps(fitted))
+
+
 @app.command()
 def bundle(
     prior_ckpt: Annotated[Path, typer.Option("--prior", help="best.safetensors of a prior run", exists=True)],

@@ -24,6 +24,7 @@ from nemf_core.features.channels import feature_shapes
 from nemf_core.model.config import ModelConfig
 from nemf_core.model.gmp import GlobalMotionPredictor
 from nemf_core.model.keyframe_encoder import KeyframeEncoder
+from nemf_core.model.latent_prior import LatentGaussian
 from nemf_core.model.normalizer import STAT_NAMES, Normalizer
 from nemf_core.model.prior import NeMFPrior
 from nemf_core.motion.profile import SkeletonProfile
@@ -33,8 +34,9 @@ FORMAT = "nemf-checkpoint"
 VERSION = 1
 PARTS = ("prior", "gmp")
 """The parts every task needs; a checkpoint without them is loaded only for what it has."""
-OPTIONAL_PARTS = ("keyframe_encoder",)
-"""Loaded where present: the keyframe encoder (in-betweening starts from its latents)."""
+OPTIONAL_PARTS = ("keyframe_encoder", "latent_prior")
+"""Loaded where present: the keyframe encoder (in-betweening starts from its latents) and the latent
+Gaussian sampling draws from (``model.latent_prior``)."""
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.safetensors"
 
 
@@ -50,6 +52,7 @@ class NeMFModel:
     gmp: GlobalMotionPredictor | None
     metadata: dict
     keyframe_encoder: KeyframeEncoder | None = None
+    latent_prior: LatentGaussian | None = None
 
     @property
     def fps(self) -> float:
@@ -184,6 +187,9 @@ def load_checkpoint(
     if "keyframe_encoder" in meta["parts"] and "prior" in parts:
         modules.append(("keyframe_encoder", KeyframeEncoder(skeleton.parents, config)))
         parts = (*parts, "keyframe_encoder")
+    if "latent_prior" in meta["parts"] and "prior" in parts:
+        modules.append(("latent_prior", LatentGaussian(config.z_local, config.z_global)))
+        parts = (*parts, "latent_prior")
     for name, module in modules:
         if name in parts:
             state = {k[len(name) + 1 :]: v.float() for k, v in tensors.items() if k.startswith(name + ".")}
@@ -199,6 +205,7 @@ def load_checkpoint(
         loaded.get("gmp"),
         meta,
         loaded.get("keyframe_encoder"),
+        loaded.get("latent_prior"),
     )
 
 

@@ -1,4 +1,8 @@
-"""Sampling: new motions from the prior, latents drawn from N(0, I) and decoded."""
+"""Sampling: new motions from the prior, latents drawn and decoded.
+
+Latents come from the checkpoint's latent Gaussian (``model.latent_prior``: the mean and covariance of
+the training clips' encodings) where it has one, else from N(0, I) as in the paper; ``standard=True``
+asks for N(0, I) anyway. Both are the same seeded standard normal draws, mapped or not."""
 
 from __future__ import annotations
 
@@ -9,13 +13,22 @@ from nemf_core.model.decoding import decode_motions
 from nemf_core.motion.motion import Motion
 
 
-def sample_latents(model: NeMFModel, count: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """z_l (count, Zl) and z_g (count, Zg) drawn from N(0, I) with a seeded generator."""
+def sample_latents(
+    model: NeMFModel, count: int, seed: int, standard: bool = False
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """z_l (count, Zl) and z_g (count, Zg) with a seeded generator: from the model's latent Gaussian
+    where it has one and ``standard`` is False, else from N(0, I)."""
     gen = torch.Generator().manual_seed(seed)
     cfg = model.config
-    return torch.randn(count, cfg.z_local, generator=gen), torch.randn(count, cfg.z_global, generator=gen)
+    eps = torch.randn(count, cfg.z_local, generator=gen), torch.randn(count, cfg.z_global, generator=gen)
+    if standard or model.latent_prior is None:
+        return eps
+    with torch.no_grad():
+        return model.latent_prior.draw(*eps)
 
 
-def sample_motions(model: NeMFModel, count: int, seed: int = 0, fps: float | None = None) -> list[Motion]:
-    """``count`` new motions from the prior, with translation from the GMP."""
-    return decode_motions(model, *sample_latents(model, count, seed), fps=fps)
+def sample_motions(
+    model: NeMFModel, count: int, seed: int = 0, fps: float | None = None, standard: bool = False
+) -> list[Motion]:
+    """``count`` new motions from the prior (:func:`sample_latents`), with translation from the GMP."""
+    return decode_motions(model, *sample_latents(model, count, seed, standard), fps=fps)
