@@ -10,14 +10,15 @@ from service.redaction import without_paths
 from service.state import LoadedDep
 
 router = APIRouter(tags=["model"])
-SHOWN = ("fps", "clip_length", "config", "data", "license", "metrics", "created", "commit")  # of the metadata
+SHOWN = ("fps", "clip_length", "config", "data", "license", "metrics", "created", "commit", "parts", "inbetween")
 
 
 @router.get("/model", responses=error_responses(401, 503))
 def model_info(state: LoadedDep) -> dict:
     """Skeleton (joint names, parents, offsets in ``units``, up axis, End Sites, Euler orders), fps,
     clip length in frames, the model config, training data provenance (names, archives and adapters, any
-    path reduced to its last part) and license."""
+    path reduced to its last part) and license, the checkpoint's parts (``keyframe_encoder`` and
+    ``latent_prior`` where present) and the in-betweening settings chosen for its keyframe encoder."""
     meta, sk = state.metadata, state.skeleton
     return {
         "skeleton": {
