@@ -22,11 +22,12 @@ def samples(model):
 def test_the_bundled_checkpoint_is_small_and_describes_its_data_and_license():
     assert DEFAULT_CHECKPOINT.stat().st_size < 60e6
     meta = read_metadata(DEFAULT_CHECKPOINT)
-    assert meta["parts"] == ["prior", "gmp"]
+    assert meta["parts"] == ["prior", "gmp", "keyframe_encoder", "latent_prior"]
+    assert meta["inbetween"]["iterations"] < 600  # chosen for its keyframe encoder
     assert meta["data"]["name"] == "Bandai Namco Research Motion Dataset"
     assert meta["license"] == "CC-BY-NC-4.0" and "Bandai Namco Research Inc." in meta["data"]["attribution"]
     assert meta["skeleton"]["joints"][0] == "Hips" and len(meta["skeleton"]["joints"]) == 21
-    assert {"prior", "gmp"} <= set(meta["metrics"])
+    assert {"prior", "gmp", "keyframe_encoder"} <= set(meta["metrics"])
 
 
 def test_samples_keep_the_hips_at_a_human_height(samples):
@@ -55,3 +56,31 @@ def test_a_sample_written_as_bvh_reads_back_the_same(samples, tmp_path):
     bvh.save(samples[0].to_units("cm"), path)
     back = bvh.load(path, units="cm").to_units("m")
     np.testing.assert_allclose(motion_global_positions(back), motion_global_positions(samples[0]), atol=1e-5)
+
+
+def test_the_example_walk_in_betweens_with_planted_feet(model):
+    """The example keyframes (four poses of the bundled model's reconstruction of a real walk) come back
+    as a walk whose feet stop on the floor between steps, more so with the foot lock."""
+    import torch
+
+    from nemf_core.io import keyframes as kfio
+    from nemf_core.motion.kinematics import forward_kinematics
+    from nemf_core.rotations import quat_to_matrix
+    from nemf_core.tasks.inbetween import inbetween
+    from tests.service.test_bundled_model import EXAMPLES
+
+    kf = kfio.load(EXAMPLES / "keyframes_walk.json", model.skeleton, fps=model.fps)
+    feet = [model.skeleton.index(n) for n in ("Foot_L", "Foot_R")]
+
+    def planted_frames(motion) -> int:
+        m = motion.to_units("m")
+        R = quat_to_matrix(torch.from_numpy(m.rotations))
+        _, W = forward_kinematics(
+            R, torch.from_numpy(m.root_positions), torch.tensor(m.skeleton.offsets), m.skeleton.parents
+        )
+        speed = (W[1:, feet] - W[:-1, feet])[..., [0, 2]].norm(dim=-1) * model.fps  # horizontal, m/s
+        return int((speed.min(dim=1).values < 0.1).sum())
+
+    free, locked = inbetween(model, kf), inbetween(model, kf, foot_lock=True)
+    assert planted_frames(free) >= 4
+    assert planted_frames(locked) >= 30
