@@ -133,6 +133,13 @@ class InbetweenRequest(RequestModel):
         description="where the optimization starts: the keyframe encoder's latents (auto, where the model "
         "has one) or the prior's encoding of the SLERP fill (slerp, the paper's start)",
     )
+    contact_weight: float | None = Field(
+        None,
+        ge=0,
+        le=100,
+        description="weight of the foot-contact term (horizontal foot speed where the model predicts "
+        "contact); default: the model's",
+    )
     foot_lock: bool = Field(
         False,
         description="after the optimization, pin feet that the model predicts planted (two-bone IK); "

@@ -124,6 +124,10 @@ def inbetween(
     foot_lock: Annotated[
         bool, typer.Option("--foot-lock/--no-foot-lock", help="pin planted feet afterwards (two-bone IK)")
     ] = False,
+    contact_weight: Annotated[
+        float | None,
+        typer.Option(min=0, help="weight of the foot-contact term in the energy (default: the model's)"),
+    ] = None,
     checkpoint: CheckpointOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
@@ -142,7 +146,15 @@ def inbetween(
         n = default_iterations(model) if iterations is None else iterations
         kf = kfio.load(keyframes, model.skeleton, fps=model.fps)  # longer than a clip: in windows
         with progress_bar(n) as progress:
-            out = run(model, kf, iterations=n, callback=progress, start=start, foot_lock=foot_lock)
+            out = run(
+                model,
+                kf,
+                iterations=n,
+                callback=progress,
+                start=start,
+                foot_lock=foot_lock,
+                contact_weight=contact_weight,
+            )
         save_result(out, dst)
     typer.echo(
         f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes, {n} iterations"

@@ -258,6 +258,7 @@ def inbetween(
     should_stop=None,
     start: str = "auto",
     foot_lock: bool = False,
+    contact_weight: float | None = None,
 ) -> Motion:
     """The full motion of ``keyframes.length`` frames through the keyframes, in the keyframes' units,
     after ``iterations`` TTO steps (None: ``config.iterations``, else the model's
@@ -265,7 +266,15 @@ def inbetween(
     ``start`` says (STARTS); ``foot_lock`` pins planted feet afterwards (:func:`lock_feet`). Keyframes
     longer than the model's clip are in-betweened in overlapping windows (:func:`inbetween_long_tensors`)."""
     return inbetween_batch(
-        model, [keyframes], iterations, config, callback, should_stop, start=start, foot_lock=foot_lock
+        model,
+        [keyframes],
+        iterations,
+        config,
+        callback,
+        should_stop,
+        start=start,
+        foot_lock=foot_lock,
+        contact_weight=contact_weight,
     )[0]
 
 
@@ -279,6 +288,7 @@ def inbetween_batch(
     clip_callback: ClipProgressCallback | None = None,
     start: str = "auto",
     foot_lock: bool = False,
+    contact_weight: float | None = None,
 ) -> list[Motion]:
     """:func:`inbetween` of several keyframe sets of one length in one batched optimization (the
     throughput of B windows together is well above B windows one after another). Each result is, bit for
@@ -297,6 +307,8 @@ def inbetween_batch(
         model.check_skeleton(kf.skeleton)
         check_keyframe_lengths(kf)
     cfg = task_config(config, iterations, default_config(model))
+    if contact_weight is not None:  # the foot-contact term's weight (None: the config's)
+        cfg = replace(cfg, lambda_contact=contact_weight)
     parts = [keyframe_tensors(kf) for kf in keyframe_sets]
     keys = [
         Motion(kf.skeleton, q[0].numpy(), r[0].numpy(), kf.fps).to_units("m")

@@ -53,6 +53,7 @@ def run_job(
             should_stop=should_stop,
             start=opts.get("start", "auto"),
             foot_lock=opts.get("foot_lock", False),
+            contact_weight=opts.get("contact_weight"),
         )
     elif kind == "sample":
         out = sample_motions(model, opts.get("count", 1), opts.get("seed", 0), opts.get("fps"))

@@ -54,6 +54,7 @@ def batch_key(spec: dict) -> tuple | None:
         opts.get("iterations"),
         opts.get("start", "auto"),
         bool(opts.get("foot_lock")),
+        opts.get("contact_weight"),
     )
 
 

@@ -173,6 +173,7 @@ def execute_batch(
             clip_callback=progress,
             start=opts.get("start", "auto"),
             foot_lock=opts.get("foot_lock", False),
+            contact_weight=opts.get("contact_weight"),
         )
     except Exception as exc:
         log.info("batch of %d jobs failed (%s); running each alone", len(ready), exc)

@@ -10,7 +10,18 @@ from service.redaction import without_paths
 from service.state import LoadedDep
 
 router = APIRouter(tags=["model"])
-SHOWN = ("fps", "clip_length", "config", "data", "license", "metrics", "created", "commit", "parts", "inbetween")
+SHOWN = (
+    "fps",
+    "clip_length",
+    "config",
+    "data",
+    "license",
+    "metrics",
+    "created",
+    "commit",
+    "parts",
+    "inbetween",
+)
 
 
 @router.get("/model", responses=error_responses(401, 503))

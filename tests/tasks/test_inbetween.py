@@ -386,3 +386,12 @@ def test_the_foot_lock_keeps_every_key_and_changes_only_leg_rotations(model, tru
     }
     others = [j for j in range(model.skeleton.num_joints) if j not in legs]
     np.testing.assert_array_equal(locked.rotations[:, others], free.rotations[:, others])
+
+
+def test_a_contact_weight_changes_the_result_and_none_keeps_the_models(model, truth):
+    kf = kfio.from_dict(keyframe_doc(truth, [0, 20, 59]), model.skeleton)
+    plain = inbetween(model, kf, iterations=4)
+    assert np.array_equal(inbetween(model, kf, iterations=4, contact_weight=None).rotations, plain.rotations)
+    assert not np.array_equal(
+        inbetween(model, kf, iterations=4, contact_weight=5.0).rotations, plain.rotations
+    )

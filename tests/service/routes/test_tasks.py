@@ -94,6 +94,8 @@ def test_inbetween_keyframes_longer_than_a_clip_with_the_foot_lock(client):
     assert r.status_code == 422 and "keyframes.length" in r.text
     r = client.post("/v1/inbetween", json={"keyframes": keyframes, "start": "learned"})
     assert r.status_code == 422 and "start" in r.text
+    r = client.post("/v1/inbetween", json={"keyframes": keyframes, "contact_weight": -1})
+    assert r.status_code == 422 and "contact_weight" in r.text
 
 
 def test_sample_several_motions_and_pick_one_as_bvh(client):
