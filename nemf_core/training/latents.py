@@ -45,7 +45,7 @@ def add_latent_prior(checkpoint: str | Path, data: str | Path, out: str | Path, 
     fitted = {
         "clips": int(z_l.shape[0]),
         "mirror": mirror,
-        "dataset": str(dataset.path),
+        "dataset": str(dataset.path.resolve()),
         "z_local_std": float(z_l.std(0).mean()),
         "z_global_std": float(z_g.std(0).mean()),
     }

@@ -197,7 +197,7 @@ def _metadata(run: Run, dataset: DatasetFolder, metrics: dict, base=None) -> dic
     from nemf_core.adapters import bandai
 
     data = {
-        "dataset": str(dataset.path),
+        "dataset": str(dataset.path.resolve()),
         "source": manifest["source"],
         "adapter": manifest["adapter"],
         "clips": manifest["clips"],

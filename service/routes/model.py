@@ -28,7 +28,7 @@ SHOWN = (
 def model_info(state: LoadedDep) -> dict:
     """Skeleton (joint names, parents, offsets in ``units``, up axis, End Sites, Euler orders), fps,
     clip length in frames, the model config, training data provenance (names, archives and adapters, any
-    path reduced to its last part) and license, the checkpoint's parts (``keyframe_encoder`` and
+    path reduced to its last part) and license, the model's parts (``keyframe_encoder`` and
     ``latent_prior`` where present) and the in-betweening settings chosen for its keyframe encoder."""
     meta, sk = state.metadata, state.skeleton
     return {

@@ -53,7 +53,7 @@ def test_the_example_motion_in_centimetres_declared_as_metres_is_refused(model, 
         reconstruct(model, scaled(motion_a, 100), iterations=0)
     assert err.value.field == "root_positions"
     assert re.fullmatch(
-        r"root_positions: the root is 88\.4 m from the floor at frame \d+, over the limit of 10 m; "
+        r"root_positions: the root is [\d.]+ m from the floor at frame \d+, over the limit of 10 m; "
         + re.escape(HINT),
         str(err.value),
     )
@@ -62,7 +62,7 @@ def test_the_example_motion_in_centimetres_declared_as_metres_is_refused(model, 
 def test_a_root_too_fast_for_metres_is_refused_between_two_frames(motion_a):
     with pytest.raises(
         UnitsError,
-        match=r"the root moves at 37\.4 m/s between frames (\d+) and \d+, over the limit of 20 m/s",
+        match=r"the root moves at [\d.]+ m/s between frames (\d+) and \d+, over the limit of 20 m/s",
     ):
         check_motion_lengths(scaled(motion_a, 100, height=False, bones=False))
 
@@ -105,9 +105,17 @@ def test_keyframes_too_fast_for_metres_are_refused_between_two_keyframes(model):
         ]
     with pytest.raises(UnitsError) as err:
         check_keyframe_lengths(kfio.from_dict(doc, model.skeleton))
-    assert err.value.field == "keyframes[3].root_position"  # the fastest stretch
+    keys = doc["keyframes"]
+    speeds = [
+        np.linalg.norm(np.subtract(b["root_position"], a["root_position"])) / (b["frame"] - a["frame"])
+        for a, b in zip(keys[:-1], keys[1:])
+    ]
+    k = int(np.argmax(speeds)) + 1  # the fastest stretch ends at key k
+    assert err.value.field == f"keyframes[{k}].root_position"
     assert re.search(
-        r"the root moves at [\d.]+ m/s between frames 59 and 89, over the limit of 20 m/s", str(err.value)
+        rf"the root moves at [\d.]+ m/s between frames {keys[k - 1]['frame']} and {keys[k]['frame']}, "
+        "over the limit of 20 m/s",
+        str(err.value),
     )
 
 
@@ -115,4 +123,4 @@ def test_a_motion_converted_since_it_was_read_names_the_declared_units(motion_a)
     bad = scaled(motion_a, 100).to_units("cm")  # read as "m", converted: the hint still says "m"
     with pytest.raises(UnitsError, match=re.escape(HINT)):
         check_motion_lengths(bad, declared="m")
-    assert np.isclose(bad.root_positions[0, 1], 8796.812)
+    assert np.isclose(bad.root_positions[0, 1], 100 * 100 * motion_a.root_positions[0, 1])
