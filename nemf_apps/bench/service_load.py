@@ -117,12 +117,18 @@ def keyframes_from_motion(doc: dict, count: int, frames: int | None = None) -> d
         raise ValueError(f"frames must be 1..{len(doc['rotations'])}, got {total}")
     if not 1 <= count <= total:
         raise ValueError(f"keyframe count must be 1..{total}, got {count}")
-    picks = sorted({int(f) for f in np.round(np.linspace(0, total - 1, count))})
+    return _keyframe_document(
+        doc, total, sorted({int(f) for f in np.round(np.linspace(0, total - 1, count))})
+    )
+
+
+def _keyframe_document(doc: dict, length: int, frames: list[int]) -> dict:
+    """A keyframe document of ``length`` frames holding the JSON motion ``doc``'s full poses at ``frames``."""
     return {
-        "fps": doc["fps"], "length": total, "joints": doc["joints"], "units": doc["units"],
+        "fps": doc["fps"], "length": length, "joints": doc["joints"], "units": doc["units"],
         "rotation_format": doc["rotation_format"],
         "keyframes": [{"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
-                      for f in picks],
+                      for f in frames],
     }  # fmt: skip
 
 
@@ -505,13 +511,7 @@ def lafan_keyframes(doc: dict, frames: int = 41, context: int = 10) -> dict:
     frames and of frame ``frames - 1``."""
     if not context < frames <= len(doc["rotations"]):
         raise ValueError(f"frames must be {context + 1}..{len(doc['rotations'])}, got {frames}")
-    picks = [*range(context), frames - 1]
-    return {
-        "fps": doc["fps"], "length": frames, "joints": doc["joints"], "units": doc["units"],
-        "rotation_format": doc["rotation_format"],
-        "keyframes": [{"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
-                      for f in picks],
-    }  # fmt: skip
+    return _keyframe_document(doc, frames, [*range(context), frames - 1])
 
 
 def client_latency(

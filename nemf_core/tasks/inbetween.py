@@ -29,6 +29,7 @@ from nemf_core.optimization.engine import ClipProgressCallback, ProgressCallback
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
 from nemf_core.tasks.common import encode, pad_to_clip
 from nemf_core.tasks.lengths import check_keyframe_lengths
+from nemf_core.tasks.reconstruct import blend_windows, window_starts
 
 STARTS = ("auto", "encoder", "slerp")
 """Where the optimization starts: ``encoder`` (the keyframe encoder's latents), ``slerp`` (the prior's
@@ -188,10 +189,6 @@ def inbetween_long_tensors(
     rotations, LERP of root positions) and corrected so that every key is exact again.
     ``clip_callback`` gets each clip's loss as the mean of its windows'; ``foot_lock`` locks the
     whole blended clip (:func:`lock_feet`)."""
-    from nemf_core.motion.fill import smoothstep
-    from nemf_core.rotations import quat_slerp
-    from nemf_core.tasks.reconstruct import window_starts
-
     B, T, L = quats.shape[0], quats.shape[1], model.clip_length
     fill_q, fill_p = slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
     starts = window_starts(T, L, hop or L // 2)
@@ -211,16 +208,15 @@ def inbetween_long_tensors(
         model, *parts, config, callback, should_stop, per_clip, start, fill=(windows(fill_q), windows(fill_p))
     )
     out_q, out_p = out_q.unflatten(0, (B, K)), out_p.unflatten(0, (B, K))
-    q, p = out_q[:, 0], out_p[:, 0]  # the first window, then each later one blended in
-    end = L
-    for k, s in enumerate(starts[1:], start=1):
-        overlap = end - s
-        w = smoothstep(torch.arange(1, overlap + 1, dtype=torch.float64) / (overlap + 1)).to(q.dtype)
-        blended_q = quat_slerp(q[:, s:end], out_q[:, k, :overlap], w[None, :, None])
-        blended_p = p[:, s:end] * (1 - w[None, :, None]) + out_p[:, k, :overlap] * w[None, :, None]
-        q = torch.cat([q[:, :s], blended_q, out_q[:, k, overlap:]], dim=1)
-        p = torch.cat([p[:, :s], blended_p, out_p[:, k, overlap:]], dim=1)
-        end = s + L
+    sk, fps = model.skeleton, model.fps
+    blended = [  # reconstruction's cross-fade of overlapping windows
+        blend_windows(
+            [Motion(sk, out_q[b, k].numpy(), out_p[b, k].numpy(), fps) for k in range(K)], starts, T
+        )
+        for b in range(B)
+    ]
+    q = torch.stack([torch.from_numpy(m.rotations) for m in blended]).to(quats.dtype)
+    p = torch.stack([torch.from_numpy(m.root_positions) for m in blended]).to(root.dtype)
     q, p = restore_quats(q, quats, rotation_mask), restore_points(p, root, root_mask)
     return (lock_feet(model, q, p, rotation_mask) if foot_lock else q), p
 
