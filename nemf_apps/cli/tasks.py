@@ -2,7 +2,8 @@
 
 Each command refuses what it can before any model loads (an output path no writer takes, iterations
 over ``MAX_ITERATIONS``), imports the core inside the command (``nemf --help`` stays free of torch), and
-writes every result through :func:`save_result`: BVH in centimetres, JSON in the result's units.
+writes every result through :func:`save_result`: BVH in centimetres, JSON in the result's units, glTF
+(``.glb``) in metres.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Annotated
 import typer
 
 from nemf_apps.cli.errors import user_errors
-from nemf_core.io.formats import check_motion_path
+from nemf_core.io.formats import check_output_path
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS, MAX_ITERATIONS, check_iterations
 
 CheckpointOpt = Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")]
@@ -39,17 +40,17 @@ def check_request(dst: Path | None, iterations: int | None, limit: int = MAX_ITE
     """Refuse, before a model loads, an output path that no writer takes and ``iterations`` over
     ``limit`` (ValueError, which ``user_errors`` turns into one ``error:`` line and exit status 2)."""
     if dst is not None:
-        check_motion_path(dst)
+        check_output_path(dst)
     if iterations is not None:
         check_iterations(iterations, limit)
 
 
 def save_result(motion, dst: Path) -> None:
     """Write a result by ``dst``'s extension: BVH in centimetres (``BVH_UNITS``), JSON in the motion's
-    own units (those of the input)."""
+    own units (those of the input), glTF (``.glb``) in metres, Y up."""
     from nemf_core.io import save_motion
 
-    bvh = check_motion_path(dst) == ".bvh"
+    bvh = check_output_path(dst) == ".bvh"
     save_motion(motion.to_units(BVH_UNITS) if bvh else motion, dst)
 
 
@@ -69,7 +70,7 @@ def progress_bar(total: int, desc: str = "optimizing") -> Iterator[Callable[[int
 
 def reconstruct(
     src: Annotated[Path, typer.Argument(help="input motion (.bvh or .json)", exists=True, dir_okay=False)],
-    dst: Annotated[Path, typer.Argument(help="output motion (.bvh or .json)", dir_okay=False)],
+    dst: Annotated[Path, typer.Argument(help="output motion (.bvh, .json or .glb)", dir_okay=False)],
     iterations: Annotated[
         int,
         typer.Option(
@@ -105,7 +106,7 @@ def inbetween(
     keyframes: Annotated[
         Path, typer.Argument(help="keyframe JSON (see README)", exists=True, dir_okay=False)
     ],
-    dst: Annotated[Path, typer.Argument(help="output motion (.bvh or .json)", dir_okay=False)],
+    dst: Annotated[Path, typer.Argument(help="output motion (.bvh, .json or .glb)", dir_okay=False)],
     iterations: Annotated[
         int | None,
         typer.Option(
@@ -144,7 +145,7 @@ def inbetween(
         model = load_checkpoint(checkpoint)
         uses_encoder(model, start)  # an unknown start, or encoder without one, fails before any work
         n = default_iterations(model) if iterations is None else iterations
-        kf = kfio.load(keyframes, model.skeleton, fps=model.fps)  # longer than a clip: in windows
+        kf = kfio.load(keyframes, model.skeleton)  # any rate; longer than a clip: in windows
         with progress_bar(n) as progress:
             out = run(
                 model,
@@ -243,7 +244,7 @@ def compose(
             metavar="GLOBAL", help="motion whose root orientation to use", exists=True, dir_okay=False
         ),
     ],
-    dst: Annotated[Path, typer.Argument(help="output motion (.bvh or .json)", dir_okay=False)],
+    dst: Annotated[Path, typer.Argument(help="output motion (.bvh, .json or .glb)", dir_okay=False)],
     iterations: Annotated[
         int, typer.Option(min=0, help=f"TTO steps to refine each motion's latents, at most {MAX_ITERATIONS}")
     ] = 0,
@@ -269,7 +270,7 @@ def fit(
     src: Annotated[
         Path, typer.Argument(help="input motion (.bvh or .json), any skeleton", exists=True, dir_okay=False)
     ],
-    dst: Annotated[Path, typer.Argument(help="output motion (.bvh or .json)", dir_okay=False)],
+    dst: Annotated[Path, typer.Argument(help="output motion (.bvh, .json or .glb)", dir_okay=False)],
     fps: Annotated[float | None, typer.Option(help="output frame rate (default: the input's)")] = None,
     iterations: Annotated[int | None, typer.Option(min=1, help="default: 500 per 32 frames")] = None,
     units: Annotated[str, typer.Option(help="length unit of a BVH input")] = "cm",

@@ -206,7 +206,8 @@ def quat_to_format(q: np.ndarray, fmt: str, euler_order: str = "ZXY") -> np.ndar
     raise ValueError(f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}")
 
 
-def _skeleton_from_doc(doc: dict, units: str) -> Skeleton:
+def skeleton_from_doc(doc: dict, units: str) -> Skeleton:
+    """The skeleton of a document's ``joints`` and ``skeleton`` block, in ``units``; errors name the field."""
     names = doc["joints"]
     block = doc["skeleton"]
     if not isinstance(block, dict):
@@ -278,7 +279,7 @@ def from_dict(doc: dict, skeleton: Skeleton | None = None) -> Motion:
     if skeleton is None:
         if "skeleton" not in doc:
             raise _error("is required when no skeleton is given (parents and offsets)", "skeleton")
-        sk = _skeleton_from_doc(doc, units)
+        sk = skeleton_from_doc(doc, units)
         return Motion(
             skeleton=sk, rotations=quats, root_positions=root, fps=float(fps), joint_translations=trans
         )

@@ -8,7 +8,10 @@
 Rotations are local (parent-relative) as in the JSON motion format; root positions are world space in
 ``units``. A keyframe may give ``rotations`` as an object keyed by joint name with only some joints, or
 omit ``rotations`` (root only) or ``root_position`` (pose only). Frames are 0-based, strictly increasing
-and inside ``[0, length)``. ``rotation_format`` may be any of the JSON motion format's.
+and inside ``[0, length)``. ``rotation_format`` may be any of the JSON motion format's. ``fps`` may be
+any rate (the in-betweening renders at it). A ``skeleton`` block, as in the JSON motion format, puts the
+keyframes on the document's own rig (with ``joints`` naming its joints in order); the reader then needs
+no skeleton, and a model task maps the rig onto its own (``nemf_core.rig``).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from nemf_core.io.json_motion import (
     listed,
     numeric_array,
     rotations_to_quat,
+    skeleton_from_doc,
     text_option,
 )
 from nemf_core.motion.skeleton import Skeleton, unit_factor
@@ -58,35 +62,35 @@ def _err(msg: str, field: str) -> MotionFormatError:
 
 def from_dict(
     doc: dict,
-    skeleton: Skeleton,
+    skeleton: Skeleton | None = None,
     max_length: int | None = None,
     max_keyframes: int | None = None,
-    fps: float | None = None,
 ) -> Keyframes:
-    """Validate a keyframe document against the model's skeleton (and frame rate, when ``fps`` is given);
-    errors name the field."""
+    """Validate a keyframe document against ``skeleton`` (a model's) or, with None, the document's own
+    ``skeleton`` block; errors name the field. ``max_length`` bounds ``length`` (frames at the
+    document's rate)."""
     if not isinstance(doc, dict):
         raise _err("a keyframe document must be an object", "$")
-    doc_fps = frame_rate(doc.get("fps"))
-    if fps is not None and abs(doc_fps - fps) > 1e-6 * fps:
-        raise _err(f"keyframes at {doc_fps:g} fps; this model works at {fps:g} fps", "fps")
-    fps = doc_fps
+    fps = frame_rate(doc.get("fps"))
     length = doc.get("length")
     if isinstance(length, bool) or not isinstance(length, int) or length < 1:
         raise _err(f"must be a positive integer number of frames, got {length!r}", "length")
     if max_length is not None and length > max_length:
         raise _err(f"{length} frames is more than the {max_length} this model supports", "length")
+    units = text_option(doc, "units", "m")
+    try:
+        unit_factor(units, "m")
+    except ValueError as exc:
+        raise _err(str(exc), "units") from None
+    if skeleton is None:
+        if "skeleton" not in doc or "joints" not in doc:
+            raise _err("is required when no skeleton is given (joints, parents and offsets)", "skeleton")
+        skeleton = skeleton_from_doc({**doc, "joints": joint_names(doc["joints"])}, units)
     names = joint_names(doc.get("joints", list(skeleton.names)), allow_empty=True)
     unknown = [n for n in names if n not in skeleton.index_of]
     if unknown:
-        raise _err(
-            f"unknown joints {listed(unknown)}; the model's skeleton has {list(skeleton.names)}", "joints"
-        )
-    units = text_option(doc, "units", "m")
-    try:
-        k = unit_factor(units, skeleton.units)
-    except ValueError as exc:
-        raise _err(str(exc), "units") from None
+        raise _err(f"unknown joints {listed(unknown)}; the skeleton has {list(skeleton.names)}", "joints")
+    k = unit_factor(units, skeleton.units)
     fmt = text_option(doc, "rotation_format", "quat_wxyz")
     if fmt not in ROTATION_FORMATS:
         raise _err(
@@ -145,7 +149,7 @@ def from_dict(
     return Keyframes(skeleton, fps, length, frames, rotations, rot_mask, roots, root_mask, units)
 
 
-def loads(text: str, skeleton: Skeleton, **limits) -> Keyframes:
+def loads(text: str, skeleton: Skeleton | None = None, **limits) -> Keyframes:
     try:
         doc = json.loads(
             text,
@@ -156,7 +160,7 @@ def loads(text: str, skeleton: Skeleton, **limits) -> Keyframes:
     return from_dict(doc, skeleton, **limits)
 
 
-def load(path: str | Path, skeleton: Skeleton, **limits) -> Keyframes:
+def load(path: str | Path, skeleton: Skeleton | None = None, **limits) -> Keyframes:
     try:
         return loads(Path(path).read_text(encoding="utf-8"), skeleton, **limits)
     except UnicodeDecodeError as exc:

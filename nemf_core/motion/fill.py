@@ -70,15 +70,18 @@ def fill_points(points: torch.Tensor, mask: torch.Tensor, smooth: bool = False) 
 def restore_quats(pred: torch.Tensor, keys: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """``pred`` (B, T, J, 4) corrected so that it equals ``keys`` where ``mask`` (B, T, J); the
     correction rotation at each key is spread towards the neighbouring keys with smoothstep weights,
-    so no frame jumps."""
+    so no frame jumps. Keys come back as given, bit for bit (sign included)."""
     residual = quat_multiply(keys, quat_conjugate(pred))
     residual = torch.where(residual[..., :1] < 0, -residual, residual)  # shortest arcs
     identity = residual.new_tensor([1.0, 0.0, 0.0, 0.0]).expand_as(residual)
     residual = torch.where(mask[..., None], residual, identity)
-    return quat_multiply(fill_quats(residual, mask, smooth=True), pred)
+    corrected = quat_multiply(fill_quats(residual, mask, smooth=True), pred)
+    return torch.where(mask[..., None], keys.to(corrected), corrected)
 
 
 def restore_points(pred: torch.Tensor, keys: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """``pred`` (B, T, D) plus the smoothly spread residual, so that it equals ``keys`` where ``mask`` (B, T)."""
+    """``pred`` (B, T, D) plus the smoothly spread residual, so that it equals ``keys`` where ``mask`` (B, T),
+    bit for bit."""
     residual = torch.where(mask[..., None], keys - pred, torch.zeros_like(pred))
-    return pred + fill_points(residual, mask, smooth=True)
+    corrected = pred + fill_points(residual, mask, smooth=True)
+    return torch.where(mask[..., None], keys.to(corrected), corrected)

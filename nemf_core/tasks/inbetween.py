@@ -11,8 +11,9 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 
 from nemf_core.errors import TaskInputError
@@ -23,11 +24,13 @@ from nemf_core.model.fill import slerp_fill_tensors
 from nemf_core.model.keyframe_encoder import keyframe_latents
 from nemf_core.motion.fill import restore_points, restore_quats
 from nemf_core.motion.motion import Motion
-from nemf_core.motion.ops import face_forward_tensors
+from nemf_core.motion.ops import face_forward_tensors, resample, resampled_frames
+from nemf_core.motion.skeleton import unit_factor
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ClipProgressCallback, ProgressCallback, task_config
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
 from nemf_core.tasks.common import encode, pad_to_clip
+from nemf_core.tasks.keyframe_rate import keyframes_at_rate
 from nemf_core.tasks.lengths import check_keyframe_lengths
 from nemf_core.tasks.reconstruct import blend_windows, window_starts
 
@@ -72,6 +75,23 @@ def _pad_mask(mask: torch.Tensor, length: int) -> torch.Tensor:
     return torch.cat([mask, pad], dim=1)
 
 
+@dataclass(frozen=True)
+class Rendering:
+    """Where an in-betweening's result is rendered when not at the model's rate: ``fps``, and the keys
+    to restore there (the caller's own, at that rate): quats (B, n, J, 4), root (B, n, 3) in metres,
+    rotation_mask (B, n, J), root_mask (B, n). ``n`` frames are rendered, from the clip's first frame."""
+
+    fps: float
+    quats: torch.Tensor
+    root: torch.Tensor
+    rotation_mask: torch.Tensor
+    root_mask: torch.Tensor
+
+    @property
+    def num_frames(self) -> int:
+        return self.quats.shape[1]
+
+
 def inbetween_tensors(
     model: NeMFModel,
     quats: torch.Tensor,
@@ -85,6 +105,7 @@ def inbetween_tensors(
     start: str = "auto",
     fill: tuple[torch.Tensor, torch.Tensor] | None = None,
     foot_lock: bool = False,
+    rendering: Rendering | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """In-between B clips of the same length T <= the model's clip at the model's frame rate, on its
     skeleton, in metres, in any world frame: (quats (B, T, J, 4), root (B, T, 3)) as in
@@ -129,40 +150,60 @@ def inbetween_tensors(
         targets = Targets(local_R, canon_p, rotation_mask.float(), root_mask.float())
         res = optimize_latents(model, targets, z_l, z_g, config, callback, should_stop, clip_callback)
         z_l, z_g = res.z_local, res.z_global
+    fps = rendering.fps if rendering is not None else model.fps
+    n = rendering.num_frames if rendering is not None else T
     with torch.no_grad():  # clip by clip, as each is decoded alone (see engine.decodes_clipwise)
         clips = [
-            decode_tensors(model, zl, zg, start=s, frames=T)
+            decode_tensors(model, zl, zg, fps=fps, start=s, frames=T)
             for zl, zg, s in zip(z_l.split(1), z_g.split(1), canon_p[:, 0].split(1))
         ]
-    out_R, out_p = (torch.cat(part) for part in zip(*clips))
+    out_R, out_p = (torch.cat(part)[:, :n] for part in zip(*clips))
+    if out_R.shape[1] < n:
+        raise TaskInputError(f"{n} frames at {fps:g} fps run past the {T} frames at the model's rate")
     # back to the caller's frame: world = R^T canonical - shift
     out_R = out_R.to(dtype)
     Rd = R.to(dtype)
     out_R = torch.cat([(Rd.transpose(-1, -2)[:, None] @ out_R[:, :, 0])[:, :, None], out_R[:, :, 1:]], dim=2)
     out_p = out_p.to(dtype) @ Rd - shift.to(dtype)[:, None]
+    if rendering is not None:
+        quats, root = rendering.quats, rendering.root
+        rotation_mask, root_mask = rendering.rotation_mask, rendering.root_mask
     out_q = restore_quats(matrix_to_quat(out_R), quats, rotation_mask)
     out_p = restore_points(out_p, root, root_mask)
     if foot_lock:
-        out_q = lock_feet(model, out_q, out_p, rotation_mask)
+        out_q = lock_feet(model, out_q, out_p, rotation_mask, fps)
     return out_q, out_p
 
 
-def lock_feet(model: NeMFModel, quats: torch.Tensor, root: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
-    """``tasks.foot_lock`` of B clips (quats (B, T, J, 4), root (B, T, 3) metres, at the model's rate)
-    where the model's GMP, run on each finished clip, predicts contact; ``keep`` (B, T, J) marks the
-    given rotations, which come back unchanged. Returns the locked quats."""
+def lock_feet(
+    model: NeMFModel, quats: torch.Tensor, root: torch.Tensor, keep: torch.Tensor, fps: float | None = None
+) -> torch.Tensor:
+    """``tasks.foot_lock`` of B clips (quats (B, T, J, 4), root (B, T, 3) metres, at ``fps``, default the
+    model's rate) where the model's GMP, run on each finished clip, predicts contact; ``keep`` (B, T, J)
+    marks the given rotations, which come back unchanged. Returns the locked quats.
+
+    The GMP is a convolution trained at the model's rate: at another rate it reads each clip resampled
+    to the model's rate, and its contact probabilities are interpolated back (the fades scale too)."""
     from nemf_core.features.representation import local_features
     from nemf_core.tasks.foot_lock import foot_lock
 
     sk = model.skeleton
+    fps = fps or model.fps
     offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
-    with torch.no_grad():
-        feats = local_features(quat_to_matrix(quats).float(), offsets, sk.parents, model.fps)
-        contacts = torch.sigmoid(model.gmp(feats)["contact_logits"].float())
     out = []
     for b in range(quats.shape[0]):
-        motion = Motion(sk, quats[b].numpy(), root[b].numpy(), model.fps)
-        locked = foot_lock(motion, model.profile, contacts=contacts[b].numpy(), keep=keep[b].numpy())
+        motion = Motion(sk, quats[b].numpy(), root[b].numpy(), fps)
+        at_model = resample(motion, model.fps)
+        R = quat_to_matrix(torch.from_numpy(at_model.rotations)).float()[None]
+        with torch.no_grad():
+            feats = local_features(R, offsets, sk.parents, model.fps)
+            contacts = torch.sigmoid(model.gmp(feats)["contact_logits"].float())[0].double().numpy()
+        if at_model.num_frames != motion.num_frames or fps != model.fps:
+            times = np.arange(motion.num_frames) * (model.fps / fps)
+            src = np.arange(at_model.num_frames)
+            contacts = np.stack([np.interp(times, src, c) for c in contacts.T], axis=1)
+        blend = max(1, round(4 * fps / model.fps))
+        locked = foot_lock(motion, model.profile, contacts=contacts, keep=keep[b].numpy(), blend_frames=blend)
         out.append(torch.from_numpy(locked.rotations).to(quats.dtype))
     return torch.stack(out)
 
@@ -180,6 +221,7 @@ def inbetween_long_tensors(
     start: str = "auto",
     foot_lock: bool = False,
     hop: int | None = None,
+    rendering: Rendering | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`inbetween_tensors` of B clips (B, T, ...) longer than the model's clip: windows of the
     clip length every ``hop`` frames (default half a clip; the last ends at the last frame), each
@@ -188,7 +230,8 @@ def inbetween_long_tensors(
     each, blended across their overlaps (the later window takes over with smoothstep weights: SLERP of
     rotations, LERP of root positions) and corrected so that every key is exact again.
     ``clip_callback`` gets each clip's loss as the mean of its windows'; ``foot_lock`` locks the
-    whole blended clip (:func:`lock_feet`)."""
+    whole blended clip (:func:`lock_feet`). ``rendering``: each window is rendered at its rate, the
+    windows blend there and its keys are restored (:class:`Rendering`)."""
     B, T, L = quats.shape[0], quats.shape[1], model.clip_length
     fill_q, fill_p = slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
     starts = window_starts(T, L, hop or L // 2)
@@ -204,21 +247,48 @@ def inbetween_long_tensors(
             clip_callback(it, total, [sum(losses[b * K : (b + 1) * K]) / K for b in range(B)])
 
     parts = [windows(x) for x in (quats, root, rotation_mask, root_mask)]
+    fps, total, out_starts, window_rendering = model.fps, T, starts, None
+    if rendering is not None:  # windows rendered at the output rate, with no keys of their own there
+        fps, total, r = rendering.fps, rendering.num_frames, rendering.fps / model.fps
+        n = resampled_frames(L, model.fps, fps)  # a window's span, no frame past its last
+        J = quats.shape[2]
+        no_keys = torch.zeros(B * K, n, dtype=torch.bool)
+        identity = torch.zeros(B * K, n, J, 4, dtype=quats.dtype)
+        identity[..., 0] = 1.0
+        window_rendering = Rendering(
+            fps,
+            identity,
+            torch.zeros(B * K, n, 3, dtype=root.dtype),
+            no_keys[..., None].expand(-1, -1, J),
+            no_keys,
+        )
+        out_starts = [min(int(round(s * r)), total - n) for s in starts]
     out_q, out_p = inbetween_tensors(
-        model, *parts, config, callback, should_stop, per_clip, start, fill=(windows(fill_q), windows(fill_p))
+        model,
+        *parts,
+        config,
+        callback,
+        should_stop,
+        per_clip,
+        start,
+        fill=(windows(fill_q), windows(fill_p)),
+        rendering=window_rendering,
     )
     out_q, out_p = out_q.unflatten(0, (B, K)), out_p.unflatten(0, (B, K))
-    sk, fps = model.skeleton, model.fps
+    sk = model.skeleton
     blended = [  # reconstruction's cross-fade of overlapping windows
         blend_windows(
-            [Motion(sk, out_q[b, k].numpy(), out_p[b, k].numpy(), fps) for k in range(K)], starts, T
+            [Motion(sk, out_q[b, k].numpy(), out_p[b, k].numpy(), fps) for k in range(K)], out_starts, total
         )
         for b in range(B)
     ]
     q = torch.stack([torch.from_numpy(m.rotations) for m in blended]).to(quats.dtype)
     p = torch.stack([torch.from_numpy(m.root_positions) for m in blended]).to(root.dtype)
+    if rendering is not None:
+        quats, root = rendering.quats, rendering.root
+        rotation_mask, root_mask = rendering.rotation_mask, rendering.root_mask
     q, p = restore_quats(q, quats, rotation_mask), restore_points(p, root, root_mask)
-    return (lock_feet(model, q, p, rotation_mask) if foot_lock else q), p
+    return (lock_feet(model, q, p, rotation_mask, fps) if foot_lock else q), p
 
 
 def keyframe_tensors(kf: Keyframes) -> tuple[torch.Tensor, ...]:
@@ -297,39 +367,46 @@ def inbetween_batch(
     lengths = {kf.length for kf in keyframe_sets}
     if len(lengths) > 1:
         raise TaskInputError(f"a batch needs keyframes of one length, got lengths {sorted(lengths)}")
+    rates = sorted({kf.fps for kf in keyframe_sets})
+    if len(rates) > 1:
+        raise TaskInputError(f"a batch needs keyframes at one frame rate, got {rates} fps")
     for kf in keyframe_sets:
-        if kf.fps != model.fps:
-            raise TaskInputError(f"keyframes are at {kf.fps:g} fps; this model works at {model.fps:g} fps")
         model.check_skeleton(kf.skeleton)
         check_keyframe_lengths(kf)
     cfg = task_config(config, iterations, default_config(model))
     if contact_weight is not None:  # the foot-contact term's weight (None: the config's)
         cfg = replace(cfg, lambda_contact=contact_weight)
-    parts = [keyframe_tensors(kf) for kf in keyframe_sets]
-    keys = [
-        Motion(kf.skeleton, q[0].numpy(), r[0].numpy(), kf.fps).to_units("m")
-        for kf, (q, r, _, _) in zip(keyframe_sets, parts)
-    ]
-    quats = torch.cat([p[0] for p in parts])
-    root_m = torch.stack([torch.from_numpy(k.root_positions) for k in keys])
-    rot_mask = torch.cat([p[2] for p in parts])
-    root_mask = torch.cat([p[3] for p in parts])
-    long = keyframe_sets[0].length > model.clip_length  # in overlapping windows
+    fps = keyframe_sets[0].fps
+    given = _dense_keys(keyframe_sets)  # at the keyframes' own rate
+    rendering = None
+    if fps != model.fps:  # aim at the keys on the model's grid, render and restore at their rate
+        rendering = Rendering(fps, *given)
+        given = _dense_keys([keyframes_at_rate(kf, model.fps) for kf in keyframe_sets])
+    long = given[0].shape[1] > model.clip_length  # in overlapping windows
     complete = inbetween_long_tensors if long else inbetween_tensors
     out_q, out_p = complete(
         model,
-        quats,
-        root_m,
-        rot_mask,
-        root_mask,
+        *given,
         cfg,
         callback,
         should_stop,
         clip_callback,
         start,
         foot_lock=foot_lock,
+        rendering=rendering,
     )
-    return [
-        k.replace(rotations=out_q[b].numpy(), root_positions=out_p[b].numpy()).to_units(kf.units)
-        for b, (k, kf) in enumerate(zip(keys, keyframe_sets))
-    ]
+    results = []
+    for b, kf in enumerate(keyframe_sets):
+        metres = kf.skeleton.scaled(unit_factor(kf.skeleton.units, "m"), "m")
+        results.append(Motion(metres, out_q[b].numpy(), out_p[b].numpy(), fps).to_units(kf.units))
+    return results
+
+
+def _dense_keys(keyframe_sets: list[Keyframes]) -> tuple[torch.Tensor, ...]:
+    """(quats (B, T, J, 4), root (B, T, 3) in metres, rotation_mask (B, T, J), root_mask (B, T)) of
+    keyframe sets of one length and skeleton, in float64."""
+    parts = [keyframe_tensors(kf) for kf in keyframe_sets]
+    metres = [unit_factor(kf.skeleton.units, "m") for kf in keyframe_sets]
+    quats = torch.cat([p[0] for p in parts])
+    root = torch.cat([p[1] * k for p, k in zip(parts, metres)])
+    return quats, root, torch.cat([p[2] for p in parts]), torch.cat([p[3] for p in parts])

@@ -69,7 +69,7 @@ def test_the_example_walk_in_betweens_with_planted_feet(model):
     from nemf_core.tasks.inbetween import inbetween
     from tests.service.test_bundled_model import EXAMPLES
 
-    kf = kfio.load(EXAMPLES / "keyframes_walk.json", model.skeleton, fps=model.fps)
+    kf = kfio.load(EXAMPLES / "keyframes_walk.json", model.skeleton)
     feet = [model.skeleton.index(n) for n in ("Foot_L", "Foot_R")]
 
     def planted_frames(motion) -> int:
