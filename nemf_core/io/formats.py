@@ -1,6 +1,7 @@
 """What the readers and writers accept, without importing them (the command line checks paths with it).
 
-``MOTION_SUFFIXES``: file extensions of motion files. ``ROTATION_FORMATS``: the rotation formats of the
+``MOTION_SUFFIXES``: file extensions of motion files that are read (and written); ``OUTPUT_SUFFIXES``: those
+that are written, binary glTF (``.glb``, writing only) included. ``ROTATION_FORMATS``: the rotation formats of the
 JSON motion and keyframe documents, each with the shape of one joint's rotation. ``MAX_ABS_VALUE`` and
 ``FPS_RANGE``: the numbers every reader (BVH, JSON motion, keyframes) accepts. The joint limit is the
 skeleton's (``nemf_core.motion.skeleton.MAX_JOINTS``).
@@ -11,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 MOTION_SUFFIXES = (".bvh", ".json")
+OUTPUT_SUFFIXES = (".bvh", ".json", ".glb")
 ROTATION_FORMATS = {"quat_wxyz": (4,), "quat_xyzw": (4,), "matrix": (3, 3), "6d": (6,), "euler": (3,)}
 MAX_ABS_VALUE = 1e7
 """Largest magnitude of any number in a motion (10 km in millimetres, ten million degrees): beyond it a
@@ -27,5 +29,16 @@ def check_motion_path(path: str | Path) -> str:
     if suffix not in MOTION_SUFFIXES:
         raise ValueError(
             f"{path}: unknown motion file extension {suffix!r}; use one of {list(MOTION_SUFFIXES)}"
+        )
+    return suffix
+
+
+def check_output_path(path: str | Path) -> str:
+    """The lower-case extension of a path to write a motion to; ``ValueError`` naming it if it is not one
+    of ``OUTPUT_SUFFIXES``."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in OUTPUT_SUFFIXES:
+        raise ValueError(
+            f"{path}: unknown motion file extension {suffix!r}; use one of {list(OUTPUT_SUFFIXES)}"
         )
     return suffix

@@ -1,4 +1,4 @@
-"""Job resources: status, list, progress events (SSE), result (JSON or BVH) and cancellation."""
+"""Job resources: status, list, progress events (SSE), result (JSON, BVH or binary glTF) and cancellation."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse, PlainTextResponse, StreamingResponse
+from fastapi.responses import JSONResponse, PlainTextResponse, Response, StreamingResponse
 
-from nemf_core.io import bvh, json_motion
+from nemf_core.io import bvh, gltf, json_motion
 from service.jobs.status import FINAL, JobStatus
 from service.jobs.store import Job, StoreUnavailableError
 from service.problems import Problem, error_responses, invalid
@@ -19,6 +19,7 @@ from service.schemas import JobList, JobOut
 from service.state import StateDep
 
 router = APIRouter(tags=["jobs"])
+GLB_MEDIA_TYPE = "model/gltf-binary"  # IANA's type for .glb
 
 
 def _unknown(job_id: str) -> Problem:
@@ -115,16 +116,22 @@ def cancel_job(job_id: str, state: StateDep) -> JobOut:
 
 @router.get(
     "/jobs/{job_id}/result",
-    responses={200: {"content": {"text/plain": {}}}, **error_responses(401, 404, 409, 422, 503)},
+    responses={
+        200: {"content": {"text/plain": {}, GLB_MEDIA_TYPE: {}}},
+        **error_responses(401, 404, 409, 422, 503),
+    },
 )
 def get_result(
     job_id: str,
     state: StateDep,
-    format: Literal["json", "bvh"] = "json",
-    index: Annotated[int | None, Query(ge=0, description="which motion, for jobs with several (BVH)")] = None,
+    format: Literal["json", "bvh", "glb"] = "json",
+    index: Annotated[
+        int | None, Query(ge=0, description="which motion, for jobs with several (BVH, glTF)")
+    ] = None,
 ):
     """``{"motion": doc}`` or ``{"motions": [doc, ...]}``; ``format=bvh`` gives one motion as BVH text in
-    centimetres (``index`` picks one of several)."""
+    centimetres, ``format=glb`` one as binary glTF (metres, Y up, a skinned rig with one animation);
+    ``index`` picks one of several."""
     job = _job(state, job_id)
     if job.status != JobStatus.SUCCEEDED:
         why = f": {job.error.get('detail')}" if job.error else ""
@@ -139,5 +146,7 @@ def get_result(
     i = index or 0
     if i >= len(docs):
         raise invalid("index", f"this job has {len(docs)} motion(s)")
-    motion = json_motion.from_dict(docs[i]).to_units("cm")
-    return PlainTextResponse(bvh.dumps(motion), media_type="text/plain")
+    motion = json_motion.from_dict(docs[i])
+    if format == "glb":
+        return Response(gltf.to_glb(motion), media_type=GLB_MEDIA_TYPE)
+    return PlainTextResponse(bvh.dumps(motion.to_units("cm")), media_type="text/plain")

@@ -6,6 +6,7 @@ from typer.testing import CliRunner
 from nemf_apps.cli import app
 from nemf_core.io import bvh
 from nemf_core.motion.kinematics import motion_global_positions
+from tests.io import gltf_validator
 
 runner = CliRunner()
 
@@ -87,4 +88,28 @@ def test_convert_rejects_an_unknown_extension(tmp_path):
     src = tmp_path / "creature.bvh"
     src.write_text(CREATURE)
     result = runner.invoke(app, ["convert", str(src), str(tmp_path / "x.fbx")])
-    assert result.exit_code == 2 and ".fbx" in result.output
+    assert result.exit_code == 2 and ".fbx" in result.output and ".glb" in result.output
+
+
+def test_convert_bvh_to_glb_that_the_khronos_validator_accepts(tmp_path):
+    src = tmp_path / "creature.bvh"
+    src.write_text(CREATURE)
+    out = tmp_path / "creature.glb"
+    result = runner.invoke(app, ["convert", str(src), str(out), "--up-axis", "z"])
+    assert result.exit_code == 0, result.output
+    assert "3 frames, 4 joints, 60 fps" in result.output
+    report = gltf_validator.report(out)
+    gltf_validator.assert_valid(report)
+    assert report["info"]["animationCount"] == 1 and report["info"]["hasSkins"]
+
+
+def test_convert_turns_the_up_axis_on_request(tmp_path):
+    src = tmp_path / "creature.bvh"
+    src.write_text(CREATURE)
+    out = tmp_path / "m.json"
+    assert runner.invoke(app, ["convert", str(src), str(out), "--out-up-axis", "z"]).exit_code == 0
+    doc = json.loads(out.read_text())
+    assert doc["skeleton"]["up_axis"] == "z"
+    np.testing.assert_allclose(doc["root_positions"][0], [0.0, -1.5, 50.0], atol=1e-9)  # (x, -z, y)
+    result = runner.invoke(app, ["convert", str(src), str(out), "--out-up-axis", "x"])
+    assert result.exit_code == 2 and "up axis" in result.output

@@ -81,7 +81,8 @@ def test_a_json_result_keeps_the_inputs_units(tmp_path):
 )
 def test_an_unknown_output_extension_is_refused_before_the_model_loads(no_model, args):
     assert (
-        _refused(args) == "error: x.fbx: unknown motion file extension '.fbx'; use one of ['.bvh', '.json']"
+        _refused(args)
+        == "error: x.fbx: unknown motion file extension '.fbx'; use one of ['.bvh', '.json', '.glb']"
     )
 
 

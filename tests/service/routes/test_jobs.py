@@ -1,5 +1,9 @@
-"""Job resources: listing, cancellation of queued and running jobs, results before they exist."""
+"""Job resources: listing, cancellation of queued and running jobs, results before they exist, results as
+binary glTF."""
 
+import pygltflib
+
+from tests.io import gltf_validator
 from tests.service.conftest import motion_doc, wait_for, wait_for_progress
 
 
@@ -27,13 +31,31 @@ def test_recent_jobs_are_listed_newest_first(client):
 def test_input_the_core_refuses_fails_the_job_and_the_worker_goes_on(client):
     doc = motion_doc(10)
     keyframes = {
-        "fps": 60,
+        "fps": 30,
         "length": 10,
         "joints": doc["joints"],
         "units": "cm",
         "keyframes": [{"frame": 0, "root_position": doc["root_positions"][0]}],
     }
-    job = client.post("/v1/inbetween", json={"keyframes": keyframes, "iterations": 1}).json()
-    failed = wait_for(client, job["id"])
-    assert failed["status"] == "failed" and "60 fps" in failed["error"]["detail"]
+    # the test model has no keyframe encoder: only the core's in-betweening knows that
+    body = {"keyframes": keyframes, "iterations": 1, "start": "encoder"}
+    failed = wait_for(client, client.post("/v1/inbetween", json=body).json()["id"])
+    assert failed["status"] == "failed" and "no keyframe encoder" in failed["error"]["detail"]
     assert wait_for(client, client.post("/v1/sample", json={}).json()["id"])["status"] == "succeeded"
+
+
+def test_pick_one_of_several_motions_as_binary_gltf(client, tmp_path):
+    job = wait_for(client, client.post("/v1/sample", json={"count": 2, "seed": 5}).json()["id"])
+    assert job["status"] == "succeeded", job
+    r = client.get(f"/v1/jobs/{job['id']}/result", params={"format": "glb", "index": 1})
+    assert r.status_code == 200 and r.headers["content-type"] == "model/gltf-binary"
+    assert r.content[:4] == b"glTF"
+    doc = client.get(f"/v1/jobs/{job['id']}/result").json()["motions"][1]
+    glb = pygltflib.GLTF2.load_from_bytes(r.content)
+    assert [glb.nodes[j].name for j in glb.skins[0].joints] == doc["joints"]
+    path = tmp_path / "sample.glb"
+    path.write_bytes(r.content)
+    gltf_validator.assert_valid(gltf_validator.report(path))
+    assert (
+        client.get(f"/v1/jobs/{job['id']}/result", params={"format": "glb"}).status_code == 422
+    )  # which one?
