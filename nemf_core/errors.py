@@ -48,3 +48,24 @@ class TaskInputError(ValueError):
 class UnitsError(MotionFormatError):
     """Lengths that cannot be right for the declared units (a root 90 m up, bones 30 m long): most likely
     ``units`` says "m" for a motion in centimetres. ``field`` names the offending lengths."""
+
+
+class RigMapError(TaskInputError):
+    """A user rig's joints cannot be matched to the model's skeleton.
+
+    ``unmapped``: the model joints left without a user joint (empty when every joint has one but the map
+    is wrong, which ``detail`` then says); ``preset``: the closest rig preset, ``None`` when none came
+    near. The message lists both and shows the map format to pass instead.
+    """
+
+    MAP_FORMAT = '{"Hips": "<your root joint>", "Spine": "...", ...}'
+
+    def __init__(self, unmapped: list[str], preset: str | None = None, detail: str = ""):
+        self.unmapped = list(unmapped)
+        self.preset = preset
+        parts = [detail] if detail else []
+        if self.unmapped:
+            parts.append(f"no user joint found for the model's {', '.join(self.unmapped)}")
+        parts.append(f"closest preset: {preset!r}" if preset else "no rig preset came close")
+        parts.append(f"pass a rig map, a JSON object model joint -> user joint: {self.MAP_FORMAT}")
+        super().__init__("; ".join(parts))

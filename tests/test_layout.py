@@ -16,7 +16,7 @@ FLOORS = [
     {"errors", "rotations"},
     {"motion"},
     {"io", "adapters", "features"},
-    {"data", "model"},
+    {"data", "model", "rig"},
     {"optimization", "training"},
     {"tasks"},
 ]

@@ -4,24 +4,13 @@ from __future__ import annotations
 
 import re
 
-import numpy as np
-
 from nemf_core.adapters.base import DatasetAdapter
 from nemf_core.motion.motion import Motion
-from nemf_core.motion.ops import drop_root
+from nemf_core.motion.ops import drop_root, is_static_root
 from nemf_core.motion.profile import ANKLE_CONTACT_HEIGHT, TOE_CONTACT_HEIGHT, SkeletonProfile
 
 _TOE = re.compile(r"toe", re.IGNORECASE)
 _ANKLE = re.compile(r"foot|ankle", re.IGNORECASE)
-
-
-def _is_static_root(motion: Motion) -> bool:
-    """A root that never moves or turns, with one child: a placeholder joint like ``joint_Root``."""
-    if len(motion.skeleton.children(0)) != 1 or motion.num_frames == 0:
-        return False
-    still = np.ptp(motion.root_positions, axis=0).max() < 1e-9
-    unrotated = np.abs(np.abs(motion.rotations[:, 0, 0]) - 1.0).max() < 1e-9
-    return bool(still and unrotated)
 
 
 class GenericBVHAdapter(DatasetAdapter):
@@ -34,7 +23,7 @@ class GenericBVHAdapter(DatasetAdapter):
         self.source_up_axis = source_up_axis
 
     def prepare(self, motion: Motion) -> Motion:
-        if _is_static_root(motion):
+        if is_static_root(motion):
             motion = drop_root(motion)
         return motion.to_units("m")
 

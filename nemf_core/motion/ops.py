@@ -48,6 +48,15 @@ def drop_root(motion: Motion) -> Motion:
     return Motion(skeleton, rotations, root_positions, motion.fps, translations)
 
 
+def is_static_root(motion: Motion) -> bool:
+    """A root that never moves or turns, with one child: a placeholder joint like ``joint_Root``."""
+    if len(motion.skeleton.children(0)) != 1 or motion.num_frames == 0:
+        return False
+    still = np.ptp(motion.root_positions, axis=0).max() < 1e-9
+    unrotated = np.abs(np.abs(motion.rotations[:, 0, 0]) - 1.0).max() < 1e-9
+    return bool(still and unrotated)
+
+
 def resampled_frames(num_frames: int, src_fps: float, fps: float) -> int:
     """How many frames ``resample`` gives a motion of ``num_frames`` at ``src_fps`` sampled at ``fps``."""
     if abs(fps - src_fps) < 1e-9 * fps or num_frames < 2:

@@ -8,6 +8,7 @@ from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.motion.motion import Motion
 from nemf_core.optimization.engine import ProgressCallback
 from nemf_core.tasks.reconstruct import fit_latents, render
+from nemf_core.tasks.rigs import Rig, motion_on_model
 
 
 def _two_fits(model: NeMFModel, a: Motion, b: Motion, iterations: int, callback, should_stop):
@@ -35,17 +36,21 @@ def interpolate(
     fps: float | None = None,
     callback: ProgressCallback | None = None,
     should_stop=None,
+    rig: Rig = "auto",
 ) -> list[Motion]:
     """``steps`` motions decoded along the line from A's latents to B's (alpha = 0 .. 1), placed in A's
-    world and spanning A's duration."""
+    world and spanning A's duration, at ``fps`` (default: A's rate), on A's rig (A and B may be on
+    different rigs; ``rig`` maps both, ``tasks.rigs``)."""
     if steps < 2:
         raise ValueError(f"steps must be at least 2, got {steps}")
-    fa, fb = _two_fits(model, a, b, iterations, callback, should_stop)
+    a_model, bound, _ = motion_on_model(model, a, rig)
+    b_model, _, _ = motion_on_model(model, b, rig)
+    fa, fb = _two_fits(model, a_model, b_model, iterations, callback, should_stop)
     out = []
     for alpha in torch.linspace(0.0, 1.0, steps):
         z_l = torch.lerp(fa.z_local, fb.z_local, alpha)
         z_g = torch.lerp(fa.z_global, fb.z_global, alpha)
-        out.append(render(model, z_l, z_g, fa, fps))
+        out.append(bound.from_model(render(model, z_l, z_g, fa, fps or a.fps)))
     return out
 
 
@@ -57,8 +62,12 @@ def compose(
     fps: float | None = None,
     callback: ProgressCallback | None = None,
     should_stop=None,
+    rig: Rig = "auto",
 ) -> Motion:
     """Local motion of one motion with the root orientation of another (z_l of the first, z_g of the
-    second), translation from the GMP; placed in the second motion's world, over its duration."""
-    fl, fg = _two_fits(model, local_motion, global_motion, iterations, callback, should_stop)
-    return render(model, fl.z_local, fg.z_global, fg, fps)
+    second), translation from the GMP; placed in the second motion's world, over its duration, at
+    ``fps`` (default: the second's rate), on the first motion's rig (the body it keeps)."""
+    local_model, bound, _ = motion_on_model(model, local_motion, rig)
+    global_model, _, _ = motion_on_model(model, global_motion, rig)
+    fl, fg = _two_fits(model, local_model, global_model, iterations, callback, should_stop)
+    return bound.from_model(render(model, fl.z_local, fg.z_global, fg, fps or global_motion.fps))

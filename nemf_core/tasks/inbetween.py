@@ -33,6 +33,7 @@ from nemf_core.tasks.common import encode, pad_to_clip
 from nemf_core.tasks.keyframe_rate import keyframes_at_rate
 from nemf_core.tasks.lengths import check_keyframe_lengths
 from nemf_core.tasks.reconstruct import blend_windows, window_starts
+from nemf_core.tasks.rigs import Rig, binding
 
 STARTS = ("auto", "encoder", "slerp")
 """Where the optimization starts: ``encoder`` (the keyframe encoder's latents), ``slerp`` (the prior's
@@ -325,12 +326,15 @@ def inbetween(
     start: str = "auto",
     foot_lock: bool = False,
     contact_weight: float | None = None,
+    rig: Rig = "auto",
 ) -> Motion:
     """The full motion of ``keyframes.length`` frames through the keyframes, in the keyframes' units,
     after ``iterations`` TTO steps (None: ``config.iterations``, else the model's
     :func:`default_iterations`; both given must agree, see ``engine.task_config``), starting as
     ``start`` says (STARTS); ``foot_lock`` pins planted feet afterwards (:func:`lock_feet`). Keyframes
-    longer than the model's clip are in-betweened in overlapping windows (:func:`inbetween_long_tensors`)."""
+    longer than the model's clip are in-betweened in overlapping windows (:func:`inbetween_long_tensors`);
+    keyframes at another frame rate are aimed at on the model's grid and the result rendered at theirs
+    (``tasks.keyframe_rate``); keyframes on another rig come back on it (``rig``, :func:`inbetween_batch`)."""
     return inbetween_batch(
         model,
         [keyframes],
@@ -341,6 +345,7 @@ def inbetween(
         start=start,
         foot_lock=foot_lock,
         contact_weight=contact_weight,
+        rig=rig,
     )[0]
 
 
@@ -355,13 +360,18 @@ def inbetween_batch(
     start: str = "auto",
     foot_lock: bool = False,
     contact_weight: float | None = None,
+    rig: Rig = "auto",
 ) -> list[Motion]:
     """:func:`inbetween` of several keyframe sets of one length in one batched optimization (the
     throughput of B windows together is well above B windows one after another). Each result is, bit for
     bit, what :func:`inbetween` gives for its set alone: each set is encoded and decoded as alone and its
     gradient is its own (``optimization.engine``); the callback sees the mean of the sets' losses,
     ``clip_callback`` each set's own loss (in the order of ``keyframe_sets``), and ``should_stop`` stops
-    the whole batch."""
+    the whole batch.
+
+    Sets may be on any rig that ``rig`` maps onto the model's skeleton (``tasks.rigs``), each its own:
+    its keys go to the model's skeleton (``RigBinding.keyframes_to_model``), its result comes back on
+    its rig with every value it gives restored exactly (``RigBinding.restore_keys``)."""
     if not keyframe_sets:
         return []
     lengths = {kf.length for kf in keyframe_sets}
@@ -371,8 +381,45 @@ def inbetween_batch(
     if len(rates) > 1:
         raise TaskInputError(f"a batch needs keyframes at one frame rate, got {rates} fps")
     for kf in keyframe_sets:
-        model.check_skeleton(kf.skeleton)
         check_keyframe_lengths(kf)
+    bindings = [
+        None if kf.skeleton.same_topology(model.skeleton) else binding(model, kf.skeleton, rig)
+        for kf in keyframe_sets
+    ]
+    on_model = [kf if b is None else b.keyframes_to_model(kf) for kf, b in zip(keyframe_sets, bindings)]
+    results = _inbetween_on_model(
+        model,
+        on_model,
+        iterations,
+        config,
+        callback,
+        should_stop,
+        clip_callback,
+        start,
+        foot_lock,
+        contact_weight,
+    )
+    return [
+        out if b is None else b.restore_keys(b.from_model(out), kf).to_units(kf.units)
+        for out, kf, b in zip(results, keyframe_sets, bindings)
+    ]
+
+
+def _inbetween_on_model(
+    model: NeMFModel,
+    keyframe_sets: list[Keyframes],
+    iterations: int | None,
+    config: TTOConfig | None,
+    callback: ProgressCallback | None,
+    should_stop,
+    clip_callback: ClipProgressCallback | None,
+    start: str,
+    foot_lock: bool,
+    contact_weight: float | None,
+) -> list[Motion]:
+    """:func:`inbetween_batch` of sets on the model's skeleton, of one length and rate."""
+    for kf in keyframe_sets:
+        model.check_skeleton(kf.skeleton)
     cfg = task_config(config, iterations, default_config(model))
     if contact_weight is not None:  # the foot-contact term's weight (None: the config's)
         cfg = replace(cfg, lambda_contact=contact_weight)

@@ -25,6 +25,7 @@ from nemf_core.tasks.common import (
     pad_to_clip,
     uncanonicalize,
 )
+from nemf_core.tasks.rigs import Rig, motion_on_model
 
 FIT_TTO = TTOConfig(lambda_local=1.0)
 """TTO settings for fitting a whole observed motion (reconstruction, interpolation's endpoints): the
@@ -165,16 +166,28 @@ def reconstruct(
     config: TTOConfig | None = None,
     callback: ProgressCallback | None = None,
     should_stop=None,
+    rig: Rig = "auto",
 ) -> Motion:
     """Encode the motion, refine the latents for ``iterations`` TTO steps (0: encoder alone; None:
     ``config.iterations``, default ``FIT_TTO``'s; both given must agree), decode.
 
-    The motion may be on the model's skeleton or the raw skeleton of its training data, in any units,
-    frame rate and length (longer than the model's clip: :func:`reconstruct_windows`). The result
-    covers the same time span at ``fps`` (default: the model's), in the input's units, on the model's
-    skeleton.
+    The motion may be on any humanoid rig that ``rig`` maps onto the model's skeleton
+    (``tasks.rigs``), in any units, up axis, frame rate and length (longer than the model's clip:
+    :func:`reconstruct_windows`). The result covers the same time span, rendered from the motion
+    field at ``fps`` (default: the motion's own rate), on the motion's rig in its units; joints the
+    model does not drive keep the motion's own animation.
     """
-    if resampled_frames(motion.num_frames, motion.fps, model.fps) > model.clip_length:
-        return reconstruct_windows(model, motion, iterations, fps, config, callback, should_stop)
-    fit = fit_latents(model, motion, iterations, config, callback, should_stop)
-    return render(model, fit.z_local, fit.z_global, fit, fps)
+    on_model, bound, motion = motion_on_model(model, motion, rig)
+    out_fps = fps or motion.fps
+    if resampled_frames(on_model.num_frames, on_model.fps, model.fps) > model.clip_length:
+        out = reconstruct_windows(model, on_model, iterations, out_fps, config, callback, should_stop)
+    else:
+        fit = fit_latents(model, on_model, iterations, config, callback, should_stop)
+        out = render(model, fit.z_local, fit.z_global, fit, out_fps)
+    return bound.from_model(out, source=input_at(motion, out_fps, out.num_frames))
+
+
+def input_at(motion: Motion, fps: float, frames: int) -> Motion:
+    """The first ``frames`` frames of ``motion`` resampled to ``fps`` (the user rig's own animation
+    beside a result rendered at that rate)."""
+    return resample(motion, fps).frames(0, frames)

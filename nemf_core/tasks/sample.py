@@ -11,6 +11,8 @@ import torch
 from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.model.decoding import decode_motions
 from nemf_core.motion.motion import Motion
+from nemf_core.motion.skeleton import Skeleton
+from nemf_core.tasks.rigs import Rig, binding
 
 
 def sample_latents(
@@ -28,7 +30,19 @@ def sample_latents(
 
 
 def sample_motions(
-    model: NeMFModel, count: int, seed: int = 0, fps: float | None = None, standard: bool = False
+    model: NeMFModel,
+    count: int,
+    seed: int = 0,
+    fps: float | None = None,
+    standard: bool = False,
+    skeleton: Skeleton | None = None,
+    rig: Rig = "auto",
 ) -> list[Motion]:
-    """``count`` new motions from the prior (:func:`sample_latents`), with translation from the GMP."""
-    return decode_motions(model, *sample_latents(model, count, seed, standard), fps=fps)
+    """``count`` new motions from the prior (:func:`sample_latents`), with translation from the GMP, at
+    ``fps`` (default: the model's rate), on the model's skeleton or, given a target ``skeleton``, on
+    that rig (mapped by ``rig``, ``tasks.rigs``; joints the model does not drive stay at rest)."""
+    motions = decode_motions(model, *sample_latents(model, count, seed, standard), fps=fps)
+    if skeleton is None:
+        return motions
+    bound = binding(model, skeleton, rig)
+    return [bound.from_model(m) for m in motions]

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from nemf_core.errors import SkeletonMismatchError
+from nemf_core.errors import RigMapError
 from nemf_core.model.checkpoint import load_checkpoint
 from nemf_core.motion.kinematics import motion_global_positions
 from nemf_core.motion.ops import drop_root, resampled_frames
@@ -54,13 +54,14 @@ def test_optimization_brings_the_reconstruction_closer(model):
     assert err[1] < err[0]
 
 
-def test_other_skeletons_are_refused(model):
+def test_skeletons_no_rig_preset_maps_are_refused_with_the_map_format(model):
     other = walker(40, seed=7)
     other = other.replace(
         skeleton=other.skeleton.replace(names=tuple(n + "_x" for n in other.skeleton.names))
     )
-    with pytest.raises(SkeletonMismatchError):
+    with pytest.raises(RigMapError, match="Hips") as err:
         reconstruct(model, other, iterations=0)
+    assert '{"Hips": ' in str(err.value)
 
 
 def test_window_starts_cover_the_motion_and_end_at_its_last_frame():
@@ -99,7 +100,7 @@ def test_a_long_real_motion_has_no_seam_where_windows_meet(bandai_bvh_texts):
         bandai_bvh_texts[0]
     )  # 128 frames at 30 fps, played at 15 fps: 255 frames at the model's rate
     slow = slow.replace(fps=slow.fps / 2)
-    out = reconstruct(model, slow, iterations=0)
+    out = reconstruct(model, slow, iterations=0, fps=30.0)  # rendered at the model's rate
     truth = motion_global_positions(resample(drop_root(slow), 30.0).to_units(out.skeleton.units))
     P = motion_global_positions(out)
     assert P.shape == truth.shape
