@@ -11,7 +11,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from nemf_core.errors import CheckpointError, MotionFormatError, SkeletonMismatchError, TaskInputError
+from nemf_core.errors import (
+    CheckpointError,
+    MotionFormatError,
+    RigMapError,
+    SkeletonMismatchError,
+    TaskInputError,
+)
 from service.jobs.store import IdempotencyConflictError, QueueFullError, StoreUnavailableError
 
 TYPE_BASE = "urn:nemf:problem:"
@@ -69,6 +75,7 @@ class _Rule:
 RULES: tuple[tuple[type[Exception], _Rule], ...] = (
     (MotionFormatError, _Rule(422, "Invalid motion input", "invalid-motion")),
     (SkeletonMismatchError, _Rule(422, "Unusable input", "unusable-input")),
+    (RigMapError, _Rule(422, "Rig not mapped", "rig-not-mapped")),
     (TaskInputError, _Rule(422, "Unusable input", "unusable-input")),
     (CheckpointError, _Rule(503, "Model unavailable", "model-unavailable", 30)),
     (QueueFullError, _Rule(429, "Queue full", "queue-full", QUEUE_RETRY_AFTER_S)),
@@ -87,6 +94,12 @@ def _detail(exc: Exception) -> str:
 def _errors(exc: Exception) -> list[dict]:
     if isinstance(exc, MotionFormatError):
         return [field_error(exc.field or "body", exc.reason, exc.line)]
+    if isinstance(exc, RigMapError):  # one entry per model joint the input's rig leaves unmapped
+        unmapped = [
+            field_error(f"rig.{joint}", "no joint of the input's skeleton stands for it")
+            for joint in exc.unmapped
+        ]
+        return [field_error("rig", str(exc)), *unmapped]
     if isinstance(exc, (SkeletonMismatchError, TaskInputError)):
         return [field_error("body", str(exc))]
     return []

@@ -75,6 +75,11 @@ KEYFRAME_DOCUMENT = {
     "properties": {
         **_OPTIONS,
         "length": {"type": "integer", "minimum": 1},
+        "skeleton": {
+            "type": "object",
+            "description": "the keyframes' own rig, as in the JSON motion format (parents, offsets, end_sites, "
+            "euler_orders, up_axis; joints names its joints in order); without it, the model's skeleton",
+        },
         "keyframes": {
             "type": "array",
             "minItems": 1,
@@ -102,7 +107,47 @@ class RequestModel(BaseModel):
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
 
 
-class ReconstructRequest(RequestModel):
+def _rig(value: Any) -> str | dict[str, str]:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
+        return value
+    raise ValueError("must be auto, a rig preset name (GET /v1/rigs) or an object {model joint: your joint}")
+
+
+RigOption = Annotated[
+    Any,
+    PlainValidator(_rig),
+    WithJsonSchema(
+        {
+            "anyOf": [
+                {"type": "string", "description": "auto or a preset name (GET /v1/rigs)"},
+                {"type": "object", "additionalProperties": {"type": "string"}},
+            ],
+            "default": "auto",
+        }
+    ),
+]
+Rig = Field(
+    "auto",
+    description="how the input's skeleton maps onto the model's: auto (a preset recognised from the joint "
+    "names), a preset name (GET /v1/rigs), or an object {model joint: your joint} over the recognised one",
+)
+OutUnits = Field(None, description="length unit of the result (default: the input's)")
+OutUpAxis = Field(None, description="up axis of the result (default: the input's)")
+RotationFormat = Field("quat_wxyz", description="rotation format of the result's JSON documents")
+
+
+class OutputOptions(RequestModel):
+    """How results come back: on the input's rig and conventions unless asked otherwise."""
+
+    rig: RigOption = Rig
+    out_units: Literal["m", "cm", "mm", "in", "ft"] | None = OutUnits
+    out_up_axis: Literal["y", "z"] | None = OutUpAxis
+    rotation_format: Literal["quat_wxyz", "quat_xyzw", "matrix", "6d", "euler"] = RotationFormat
+
+
+class ReconstructRequest(OutputOptions):
     motion: MotionDocument = MotionDoc
     iterations: int = Field(
         DEFAULT_ITERATIONS,
@@ -112,7 +157,7 @@ class ReconstructRequest(RequestModel):
     fps: float | None = Fps
 
 
-class ReconstructQuery(RequestModel):
+class ReconstructQuery(OutputOptions):
     """Options of a BVH upload (``text/plain`` or ``application/octet-stream`` body)."""
 
     iterations: int = Field(DEFAULT_ITERATIONS, ge=ITERATIONS_MIN)
@@ -120,7 +165,7 @@ class ReconstructQuery(RequestModel):
     units: Literal["cm", "m", "mm", "in"] = "cm"
 
 
-class InbetweenRequest(RequestModel):
+class InbetweenRequest(OutputOptions):
     keyframes: KeyframeDocument = Field(..., description="a keyframe document (README: Keyframe JSON)")
     iterations: int | None = Field(
         None,
@@ -147,10 +192,28 @@ class InbetweenRequest(RequestModel):
     )
 
 
-class SampleRequest(RequestModel):
+def _target(value: Any) -> dict | str | None:
+    if value is None or isinstance(value, (dict, str)):
+        return value
+    raise ValueError("must be a JSON motion document (an object) or the text of a BVH file (a string)")
+
+
+TargetSkeleton = Annotated[
+    Any,
+    PlainValidator(_target),
+    WithJsonSchema({"anyOf": [MOTION_DOCUMENT, {"type": "string"}, {"type": "null"}]}),
+]
+
+
+class SampleRequest(OutputOptions):
     count: int = Field(1, ge=COUNT_RANGE[0], le=COUNT_RANGE[1])
     seed: int = Field(0, ge=SEED_RANGE[0], le=SEED_RANGE[1])
     fps: float | None = Fps
+    skeleton: TargetSkeleton = Field(
+        None,
+        description="the rig to sample on: a JSON motion document (its skeleton is used; rotations and root "
+        "positions may be one frame) or the text of a BVH file (centimetres); default: the model's skeleton",
+    )
 
 
 IDEMPOTENCY_KEY_LENGTH = (1, 200)
@@ -197,7 +260,7 @@ MotionOrBvhDocument = Annotated[
 ]
 
 
-class InterpolateRequest(RequestModel):
+class InterpolateRequest(OutputOptions):
     a: MotionOrBvhDocument = MotionOrBvh
     b: MotionOrBvhDocument = MotionOrBvh
     steps: int = Field(
@@ -207,7 +270,7 @@ class InterpolateRequest(RequestModel):
     fps: float | None = Fps
 
 
-class ComposeRequest(RequestModel):
+class ComposeRequest(OutputOptions):
     local: MotionOrBvhDocument = Field(
         ..., description="JSON motion (or BVH text) whose body (local) motion is kept"
     )

@@ -8,6 +8,9 @@ and one target frame; only the transition is scored (L2Q, L2P, NPSS on global jo
 NeMF protocol: the split's 128-frame clips with a centred gap (clip mode) or keyframes every k frames
 plus the last (keyframe mode); errors on the missing frames only.
 
+Both protocols score on the model's skeleton at its rate; the LAFAN1 protocol can also score the same
+windows on another rig at another rate (a :class:`Scoring`, ``nemf_apps.bench.rig_inbetween``).
+
 Methods are given as specs (:func:`parse_method`): ``Interp``, ``Zero-Vel``, or a NeMF variant as
 comma-separated ``key=value`` pairs (start, iterations, contact, lock, checkpoint, label), so that one run
 compares many variants on the same windows.
@@ -38,6 +41,7 @@ from nemf_core.model.checkpoint import DEFAULT_CHECKPOINT, NeMFModel
 from nemf_core.motion.fill import brackets, fill_points, fill_quats
 from nemf_core.motion.kinematics import forward_kinematics
 from nemf_core.motion.ops import heading_angles, up_index, yaw_matrix
+from nemf_core.motion.skeleton import Skeleton, unit_factor
 from nemf_core.optimization import TTOConfig
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
 from nemf_core.tasks.inbetween import STARTS, default_config, inbetween_tensors
@@ -104,22 +108,88 @@ def lafan_windows(model: NeMFModel, motions: Iterable, length: int = WINDOW, off
     return Windows(q, p)
 
 
+def skeleton_joints(
+    skeleton: Skeleton, quats: torch.Tensor, root: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """World rotations (B, T, J, 3, 3) and positions (B, T, J, 3) of local quats and root positions on
+    ``skeleton``, positions in metres (``root`` in metres)."""
+    offsets = torch.as_tensor(skeleton.offsets * unit_factor(skeleton.units, "m"), dtype=quats.dtype)
+    return forward_kinematics(quat_to_matrix(quats), root, offsets, skeleton.parents)
+
+
 def global_joints(
     model: NeMFModel, quats: torch.Tensor, root: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """World rotations (B, T, J, 3, 3) and positions (B, T, J, 3) of local quats and root positions."""
-    offsets = torch.as_tensor(model.skeleton.offsets, dtype=quats.dtype)
-    return forward_kinematics(quat_to_matrix(quats), root, offsets, model.skeleton.parents)
+    return skeleton_joints(model.skeleton, quats, root)
 
 
-def position_std(model: NeMFModel, windows: Windows) -> torch.Tensor:
-    """(J, 3) standard deviation of each global joint coordinate over every frame of the windows."""
+@dataclass(frozen=True)
+class Scoring:
+    """Where the LAFAN1 protocol scores its windows: the model's skeleton at the model's rate
+    (:func:`model_scoring`), or another rig at another rate (``rig_inbetween.rig_scoring``).
+
+    skeleton: the rig the metrics' forward kinematics runs on (any units; positions come in metres).
+    fps: its frame rate; ``steps``: its frames per model frame (``fps / model.fps``).
+    prepare: model windows (the model's skeleton and rate, metres) -> the same windows on ``skeleton``
+        at ``fps`` (root in metres); ``chunk``: windows prepared at once for the L2P normalization.
+    nemf: the NeMF completion on these windows, with :func:`nemf_completion`'s arguments.
+    skating: foot skating (cm/frame) of positions (B, T, J, 3) over ``missing`` (T,) frames, and of the
+        ground truth in its own rows; None: not scored (no ground-truth rows).
+    rig: the rig's name in rows and tables (None: the model's skeleton, rows as they always were).
+    """
+
+    skeleton: Skeleton
+    fps: float
+    steps: float = 1.0
+    prepare: Callable[[Windows], Windows] = lambda w: w
+    chunk: int = 512
+    nemf: Callable[..., Completion] | None = None
+    skating: Callable[[torch.Tensor, torch.Tensor], float] | None = None
+    rig: str | None = None
+
+    @property
+    def context(self) -> int:
+        """The context frames at ``fps``: as many seconds as :data:`CONTEXT` model frames."""
+        return self.frames(CONTEXT)
+
+    def frames(self, n: int) -> int:
+        """Frames at ``fps`` lasting as long as ``n`` model frames (rounded to whole frames)."""
+        return round(n * self.steps)
+
+    def joints(self, quats: torch.Tensor, root: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """World rotations and positions (metres) on the scoring skeleton."""
+        return skeleton_joints(self.skeleton, quats, root)
+
+    def row(self, n: int, J: int) -> dict:
+        """What a row of a rig's scores says about where it was scored (nothing for the model's)."""
+        if self.rig is None:
+            return {}
+        return {"rig": self.rig, "rig_fps": self.fps, "rig_joints": J, "gap_frames": self.frames(n)}
+
+
+def model_scoring(model: NeMFModel) -> Scoring:
+    """The LAFAN1 protocol as it always was: the model's skeleton at its rate, with foot skating."""
+    return Scoring(
+        model.skeleton,
+        model.fps,
+        nemf=nemf_completion,
+        skating=lambda positions, missing: skating(model, positions, missing),
+    )
+
+
+def position_std(model: NeMFModel, windows: Windows, scoring: Scoring | None = None) -> torch.Tensor:
+    """(J, 3) standard deviation of each global joint coordinate (metres) over every frame of the
+    windows, on the scoring's rig and rate (None: the model's)."""
+    scoring = scoring or model_scoring(model)
     # chunks bound the memory of forward kinematics over thousands of windows
-    sums = torch.zeros(model.skeleton.num_joints, 3, dtype=torch.float64)
+    sums = torch.zeros(scoring.skeleton.num_joints, 3, dtype=torch.float64)
     squares = torch.zeros_like(sums)
     count = 0
-    for i in range(0, len(windows), 512):
-        _, P = global_joints(model, windows.quats[i : i + 512], windows.root[i : i + 512])
+    n = scoring.chunk
+    for i in range(0, len(windows), n):
+        w = scoring.prepare(Windows(windows.quats[i : i + n], windows.root[i : i + n]))
+        _, P = scoring.joints(w.quats, w.root)
         sums += P.sum(dim=(0, 1))
         squares += P.square().sum(dim=(0, 1))
         count += P.shape[0] * P.shape[1]
@@ -363,8 +433,11 @@ def completions(
     variants: Sequence[Variant],
     batch_size: int = 64,
     progress: Callable[[str, int], None] | None = None,
+    scoring: Scoring | None = None,
 ) -> dict[str, Completion]:
-    """label -> completion of each variant; ``progress(label, windows done)`` after each NeMF batch."""
+    """label -> completion of each variant; ``progress(label, windows done)`` after each NeMF batch.
+    NeMF runs as ``scoring.nemf`` (None: :func:`nemf_completion`, on the model's skeleton)."""
+    make = nemf_completion if scoring is None or scoring.nemf is None else scoring.nemf
     out: dict[str, Completion] = {}
     for v in variants:
         if not v.is_nemf:
@@ -372,7 +445,7 @@ def completions(
             continue
         assert v.model is not None and v.config is not None
         report = None if progress is None else (lambda k, label=v.label: progress(label, k))
-        out[v.label] = nemf_completion(v.model, v.config, batch_size, report, v.start, v.lock)
+        out[v.label] = make(v.model, v.config, batch_size, report, v.start, v.lock)
     return out
 
 
@@ -386,19 +459,49 @@ def _timed(complete: Completion, *args) -> tuple[tuple[torch.Tensor, torch.Tenso
 # ---------------------------------------------------------------- LAFAN1 protocol
 
 
-def lafan_masks(T: int, J: int, n: int, B: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Masks (B, T, J) and (B, T) observing the context frames and the target frame ``CONTEXT + n``."""
+class TransitionError(ValueError):
+    """A LAFAN1 transition length that the windows cannot hold."""
+
+
+def lafan_masks(T: int, J: int, n: int, B: int, context: int = CONTEXT) -> tuple[torch.Tensor, torch.Tensor]:
+    """Masks (B, T, J) and (B, T) observing the ``context`` frames and the target frame ``context + n``."""
     observed = torch.zeros(T, dtype=torch.bool)
-    observed[:CONTEXT] = True
-    observed[CONTEXT + n] = True
+    observed[:context] = True
+    observed[context + n] = True
     return observed[None, :, None].expand(B, T, J).clone(), observed[None].expand(B, T).clone()
 
 
-def transition_frames(T: int, n: int) -> torch.Tensor:
+def transition_frames(T: int, n: int, context: int = CONTEXT) -> torch.Tensor:
     """(T,) the n transition frames of a LAFAN1 window (after the context, before the target)."""
     missing = torch.zeros(T, dtype=torch.bool)
-    missing[CONTEXT : CONTEXT + n] = True
+    missing[context : context + n] = True
     return missing
+
+
+def transition_scores(
+    scoring: Scoring,
+    pred: tuple[torch.Tensor, torch.Tensor],
+    true: tuple[torch.Tensor, torch.Tensor],
+    n: int,
+    std: torch.Tensor,
+) -> dict[str, float]:
+    """L2Q, L2P and NPSS of the n transition frames after the scoring's context, on its skeleton's global
+    joints (quaternion signs made continuous over the whole clip first, separately for prediction and
+    truth; positions in metres over ``std``), and the prediction's foot skating (cm/frame) over the
+    transition where the scoring has one, as in :func:`nemf_scores`."""
+    Gp, Pp = scoring.joints(*pred)
+    Gt, Pt = scoring.joints(*true)
+    qp, qt = continuous_quats(Gp), continuous_quats(Gt)
+    c = scoring.context
+    s = slice(c, c + n)
+    out = {
+        "L2Q": float(l2_per_frame(qp[:, s], qt[:, s]).mean()),
+        "L2P": float(l2_per_frame(Pp[:, s] / std, Pt[:, s] / std).mean()),
+        "NPSS": float(npss(qp[:, s].flatten(2), qt[:, s].flatten(2))),
+    }
+    if scoring.skating is not None:
+        out["foot_skating_cm"] = scoring.skating(Pp, transition_frames(Pp.shape[1], n, c))
+    return out
 
 
 def lafan_scores(
@@ -408,19 +511,8 @@ def lafan_scores(
     n: int,
     std: torch.Tensor,
 ) -> dict[str, float]:
-    """L2Q, L2P and NPSS of the n transition frames (quaternion signs made continuous over the whole
-    clip first, separately for prediction and truth), and the prediction's foot skating (cm/frame) over
-    the transition, as in :func:`nemf_scores`."""
-    Gp, Pp = global_joints(model, *pred)
-    Gt, Pt = global_joints(model, *true)
-    qp, qt = continuous_quats(Gp), continuous_quats(Gt)
-    s = slice(CONTEXT, CONTEXT + n)
-    return {
-        "L2Q": float(l2_per_frame(qp[:, s], qt[:, s]).mean()),
-        "L2P": float(l2_per_frame(Pp[:, s] / std, Pt[:, s] / std).mean()),
-        "NPSS": float(npss(qp[:, s].flatten(2), qt[:, s].flatten(2))),
-        "foot_skating_cm": skating(model, Pp, transition_frames(Pp.shape[1], n)),
-    }
+    """:func:`transition_scores` on the model's skeleton (with foot skating)."""
+    return transition_scores(model_scoring(model), pred, true, n, std)
 
 
 def benchmark_lafan(
@@ -429,17 +521,33 @@ def benchmark_lafan(
     std: torch.Tensor,
     methods: dict[str, Completion],
     transitions: Sequence[int] = (5, 15, 30, 45),
+    scoring: Scoring | None = None,
 ) -> list[dict]:
     """Rows {protocol, transition, method, windows, L2Q, L2P, NPSS, foot_skating_cm, seconds} for every
     transition length and method (``seconds``: the method's wall-clock seconds over all the windows
-    divided by their number), and a "Ground truth" row per transition with only its foot skating."""
+    divided by their number), and a "Ground truth" row per transition with only its foot skating.
+
+    ``windows`` on the model's skeleton at its rate; with a ``scoring`` (None: the model's), they are
+    prepared for it first (its rig and rate: context and transition as many seconds as ``CONTEXT`` and n
+    model frames), ``methods`` complete them there (``completions(..., scoring=scoring)``) and ``std`` is
+    its :func:`position_std`; its rows say where they were scored (:meth:`Scoring.row`)."""
+    scoring = scoring or model_scoring(model)
+    windows = scoring.prepare(windows)
     rows = []
-    B, _, J = windows.quats.shape[:3]
+    B, length, J = windows.quats.shape[:3]
+    c = scoring.context
     for n in transitions:
-        T = CONTEXT + n + 1
+        if n < 1 or c + scoring.frames(n) + 1 > length:
+            raise TransitionError(
+                f"a transition of {n} frames needs 1 to {length - c - 1} frames at {scoring.fps:g} fps "
+                f"(windows of {length}, {c} context frames), not {scoring.frames(n)}"
+            )
+    for n in transitions:
+        gap = scoring.frames(n)
+        T = c + gap + 1
         true = (windows.quats[:, :T], windows.root[:, :T])
-        rot_mask, root_mask = lafan_masks(T, J, n, B)
-        base = {"protocol": "lafan1", "transition": n}
+        rot_mask, root_mask = lafan_masks(T, J, gap, B, c)
+        base = {"protocol": "lafan1", "transition": n, **scoring.row(n, J)}
         for name, complete in methods.items():
             pred, seconds = _timed(complete, true[0], true[1], rot_mask, root_mask)
             rows.append(
@@ -447,18 +555,13 @@ def benchmark_lafan(
                     **base,
                     "method": name,
                     "windows": B,
-                    **lafan_scores(model, pred, true, n, std),
+                    **transition_scores(scoring, pred, true, gap, std),
                     "seconds": seconds / B,
                 }
             )
-        rows.append(
-            {
-                **base,
-                "method": GROUND_TRUTH,
-                "windows": B,
-                "foot_skating_cm": truth_skating(model, true, transition_frames(T, n)),
-            }
-        )
+        if scoring.skating is not None:
+            truth = scoring.skating(scoring.joints(*true)[1], transition_frames(T, gap, c))
+            rows.append({**base, "method": GROUND_TRUTH, "windows": B, "foot_skating_cm": truth})
     return rows
 
 
@@ -605,44 +708,12 @@ def _labels(rows: list[dict]) -> list[str]:
 
 def format_tables(rows: list[dict], split: str, setup: str) -> list[str]:
     """Markdown tables: LAFAN1 metrics, foot skating and seconds by transition, one row per method, then
-    each NeMF variant's L2Q and L2P over Interp's; NeMF-protocol errors and seconds by mode and method."""
+    each NeMF variant's L2Q and L2P over Interp's (a pair of tables per rig and rate the rows were
+    scored on, in the rows' order); NeMF-protocol errors and seconds by mode and method."""
     out: list[str] = []
     lafan = [r for r in rows if r["protocol"] == "lafan1"]
-    if lafan:
-        ns = sorted({r["transition"] for r in lafan})
-        by = {(r["method"], r["transition"]): r for r in lafan}
-        names = _labels(lafan)
-        columns = [("L2Q", "L2Q", ".3f"), ("L2P", "L2P", ".3f"), ("NPSS", "NPSS", ".4f")]
-        columns += [("foot_skating_cm", "skating", ".3f"), ("seconds", "s", "")]
-        out += [f"LAFAN1 protocol, {lafan[0]['windows']} {split} windows of {WINDOW} frames, {setup}", ""]
-        head = " | ".join(f"{title} {n}" for _, title, _ in columns for n in ns)
-        out += [f"| method | {head} |", "|---" * (1 + len(columns) * len(ns)) + "|"]
-        for name in names:
-            cells = []
-            for key, _, fmt in columns:
-                for n in ns:
-                    v = by.get((name, n), {}).get(key)
-                    cells.append("" if v is None else _seconds(v) if key == "seconds" else format(v, fmt))
-            out.append(f"| {name} | " + " | ".join(cells) + " |")
-        out += [
-            "",
-            "L2Q, L2P, NPSS and skating (foot skating, cm/frame) over the transition frames; "
-            "s: wall-clock seconds per in-betweening",
-            "",
-        ]
-        variants = [n for n in names if n not in (*BASELINES, GROUND_TRUTH)]
-        if variants and "Interp" in names:
-            out += ["LAFAN1 protocol, each NeMF variant's error over Interp's (below x1.00: better)", ""]
-            head = " | ".join(f"{m} {n}" for m in ("L2Q", "L2P") for n in ns)
-            out += [f"| method / Interp | {head} |", "|---" * (1 + 2 * len(ns)) + "|"]
-            for name in variants:
-                cells = []
-                for m in ("L2Q", "L2P"):
-                    for n in ns:
-                        a, b = by.get((name, n), {}).get(m), by.get(("Interp", n), {}).get(m)
-                        cells.append(f"x{a / b:.2f}" if a is not None and b else "")
-                out.append(f"| {name} | " + " | ".join(cells) + " |")
-            out.append("")
+    for where in dict.fromkeys((r.get("rig"), r.get("rig_fps")) for r in lafan):
+        out += _lafan_tables([r for r in lafan if (r.get("rig"), r.get("rig_fps")) == where], split, setup)
     nemf = [r for r in rows if r["protocol"] == "nemf"]
     if nemf:
         out += [f"NeMF protocol, {nemf[0]['clips']} {split} clips, errors on the missing frames, {setup}", ""]
@@ -659,4 +730,86 @@ def format_tables(rows: list[dict], split: str, setup: str) -> list[str]:
                     f"| {mode} | {r['method']} | {r['rotation_deg']:.2f} | {r['position_cm']:.2f} | {r['orientation_deg']:.2f} "
                     f"| {r['translation_cm']:.2f} | {r['foot_skating_cm']:.3f} | {_seconds(r['seconds'])} |"
                 )
+    return out
+
+
+def interp_ratios(lafan: list[dict]) -> dict[tuple[str, int, str], float]:
+    """(method, transition, "L2Q" or "L2P") -> the method's error over Interp's, of LAFAN1 rows scored in
+    one place (Interp's own: 1)."""
+    interp = {r["transition"]: r for r in lafan if r["method"] == "Interp"}
+    out = {}
+    for r in lafan:
+        base = interp.get(r["transition"], {})
+        for m in ("L2Q", "L2P"):
+            if r.get(m) is not None and base.get(m):
+                out[r["method"], r["transition"], m] = r[m] / base[m]
+    return out
+
+
+def _lafan_tables(lafan: list[dict], split: str, setup: str) -> list[str]:
+    """The LAFAN1 tables of rows scored in one place (the model's skeleton, or one rig at one rate)."""
+    out: list[str] = []
+    first = lafan[0]
+    ns = sorted({r["transition"] for r in lafan})
+    by = {(r["method"], r["transition"]): r for r in lafan}
+    names = _labels(lafan)
+    columns = [("L2Q", "L2Q", ".3f"), ("L2P", "L2P", ".3f"), ("NPSS", "NPSS", ".4f")]
+    columns += [("foot_skating_cm", "skating", ".3f"), ("seconds", "s", "")]
+    columns = [c for c in columns if any(c[0] in r for r in lafan)]
+    rig = first.get("rig")
+    if rig is None:
+        where = ""
+        out += [f"LAFAN1 protocol, {first['windows']} {split} windows of {WINDOW} frames, {setup}", ""]
+    else:
+        fps, joints = first["rig_fps"], first["rig_joints"]
+        where = f" ({rig} rig, {fps:g} fps)"
+        gap_frames = {r["transition"]: r["gap_frames"] for r in lafan}
+        gaps = ", ".join(f"{n}: {gap_frames[n]}" for n in ns)
+        out += [
+            f"LAFAN1 protocol on the {rig} rig ({joints} joints) at {fps:g} fps, {first['windows']} {split} "
+            f"windows of {WINDOW} model frames retargeted to it, {setup}",
+            "",
+            f"transition n: as long as n model frames; gap frames at {fps:g} fps: {gaps}",
+            "",
+        ]
+    head = " | ".join(f"{title} {n}" for _, title, _ in columns for n in ns)
+    out += [f"| method | {head} |", "|---" * (1 + len(columns) * len(ns)) + "|"]
+    for name in names:
+        cells = []
+        for key, _, fmt in columns:
+            for n in ns:
+                v = by.get((name, n), {}).get(key)
+                cells.append("" if v is None else _seconds(v) if key == "seconds" else format(v, fmt))
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    if rig is None:
+        out += [
+            "",
+            "L2Q, L2P, NPSS and skating (foot skating, cm/frame) over the transition frames; "
+            "s: wall-clock seconds per in-betweening",
+            "",
+        ]
+    else:
+        out += [
+            "",
+            f"over the gap frames at {fps:g} fps, on the rig's {joints} joints: L2Q of their global rotations, "
+            "L2P of their global positions (metres, each coordinate over its standard deviation in the train "
+            f"windows retargeted likewise), NPSS of their global rotations at {fps:g} fps (a spectrum up to "
+            f"{fps / 2:g} Hz: not comparable with NPSS at the model's rate); no foot skating on the rig; "
+            "s: wall-clock seconds per in-betweening (NeMF: on the rig, mapped to the model and back)",
+            "",
+        ]
+    variants = [n for n in names if n not in (*BASELINES, GROUND_TRUTH)]
+    if variants and "Interp" in names:
+        out += [f"LAFAN1 protocol{where}, each NeMF variant's error over Interp's (below x1.00: better)", ""]
+        head = " | ".join(f"{m} {n}" for m in ("L2Q", "L2P") for n in ns)
+        out += [f"| method / Interp | {head} |", "|---" * (1 + 2 * len(ns)) + "|"]
+        ratio = interp_ratios(lafan)
+        for name in variants:
+            cells = [
+                "" if (r := ratio.get((name, n, m))) is None else f"x{r:.2f}"
+                for m in ("L2Q", "L2P")
+                for n in ns
+            ]
+            out.append(f"| {name} | " + " | ".join(cells) + " |")
+        out.append("")
     return out

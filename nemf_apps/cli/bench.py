@@ -334,12 +334,29 @@ def inbetween(
     threads: Annotated[
         int | None, typer.Option(min=1, help="torch CPU threads (1 is fastest on a busy machine)")
     ] = None,
+    rig: Annotated[
+        str | None,
+        typer.Option(
+            help="score the LAFAN1 protocol on this stock rig instead of the model's skeleton: cmu (the "
+            "31-joint CMU-style rig, cm, Y up) or another of nemf_core.rig.stock; the windows are resampled "
+            "to --rig-fps and retargeted to it, NeMF in-betweens the keys on the rig (the NeMF protocol "
+            "stays on the model's skeleton)",
+        ),
+    ] = None,
+    rig_fps: Annotated[
+        float | None,
+        typer.Option(
+            min=1.0,
+            help="with --rig: its frame rate (default 120); context and transitions last as many seconds as at the model's rate",
+        ),
+    ] = None,
     csv: Annotated[Path | None, typer.Option(help="also write every row to this CSV file")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON rows instead of tables")] = False,
 ) -> None:
     """In-betweening: LAFAN1 protocol (L2Q, L2P, NPSS, foot skating, seconds) and NeMF protocol (errors on
     missing frames) for NeMF variants, Interp and Zero-Vel on the same windows (docs/benchmarks.md
-    sections 1 and 2). The NeMF protocol leaves Zero-Vel out unless --method names it."""
+    sections 1 and 2). The NeMF protocol leaves Zero-Vel out unless --method names it. With --rig, the
+    LAFAN1 protocol runs on that rig at --rig-fps (its rows and tables say so)."""
     import sys
     import time
 
@@ -353,6 +370,10 @@ def inbetween(
     wanted = {p.strip() for p in protocols.split(",")}
     if unknown := wanted - {"lafan1", "nemf"}:
         raise typer.BadParameter(f"unknown protocol(s) {sorted(unknown)}", param_hint="--protocols")
+    if rig_fps is not None and rig is None:
+        raise typer.BadParameter("--rig-fps needs --rig", param_hint="--rig-fps")
+    if rig is not None and "lafan1" not in wanted:
+        raise typer.BadParameter("--rig scores the LAFAN1 protocol: add lafan1", param_hint="--protocols")
     if threads:
         torch.set_num_threads(threads)
     ds = DatasetFolder(data)
@@ -381,15 +402,37 @@ def inbetween(
     def log(msg: str) -> None:
         print(f"[{time.perf_counter() - started:7.1f} s] {msg}", file=sys.stderr, flush=True)
 
-    methods = bench.completions(variants, batch_size, progress=lambda label, k: log(f"  {label} {k} done"))
+    scoring = None
+    if rig is not None:
+        from nemf_apps.bench.rig_inbetween import RIG_FPS, rig_scoring
+
+        try:
+            scoring = rig_scoring(model, rig, RIG_FPS if rig_fps is None else rig_fps)
+        except ValueError as e:
+            raise typer.BadParameter(str(e), param_hint="--rig") from None
+
+    def report(label: str, k: int) -> None:
+        log(f"  {label} {k} done")
+
+    methods = bench.completions(variants, batch_size, progress=report)
     rows: list[dict] = []
     if "lafan1" in wanted:
         windows = bench.lafan_windows(model, (m for _, m in ds.motions(split)))
         total = len(windows)
         windows = windows.subset(limit)
-        std = bench.position_std(model, bench.lafan_windows(model, (m for _, m in ds.motions("train"))))
-        log(f"LAFAN1: {len(windows)} of {total} {split} windows")
-        rows += bench.benchmark_lafan(model, windows, std, methods, _ints(transitions))
+        train = bench.lafan_windows(model, (m for _, m in ds.motions("train")))
+        if scoring is not None:
+            log(f"L2P normalization: {len(train)} train windows on the {rig} rig at {scoring.fps:g} fps")
+        std = bench.position_std(model, train, scoring)
+        where = "" if scoring is None else f" on the {rig} rig at {scoring.fps:g} fps"
+        log(f"LAFAN1{where}: {len(windows)} of {total} {split} windows")
+        lafan_methods = (
+            methods if scoring is None else bench.completions(variants, batch_size, report, scoring)
+        )
+        try:
+            rows += bench.benchmark_lafan(model, windows, std, lafan_methods, _ints(transitions), scoring)
+        except bench.TransitionError as e:
+            raise typer.BadParameter(str(e), param_hint="--transitions") from None
     if "nemf" in wanted:
         clips = bench.split_clips(ds, split)
         total = len(clips)

@@ -1,13 +1,15 @@
 """Motion task commands: ``nemf reconstruct``, ``inbetween``, ``sample``, ``interpolate``, ``compose``, ``fit``.
 
 Each command refuses what it can before any model loads (an output path no writer takes, iterations
-over ``MAX_ITERATIONS``), imports the core inside the command (``nemf --help`` stays free of torch), and
-writes every result through :func:`save_result`: BVH in centimetres, JSON in the result's units, glTF
-(``.glb``) in metres.
+over ``MAX_ITERATIONS``, an unknown ``--rig``, ``--out-units``, ``--out-up-axis`` or ``--rotation-format``),
+imports the core inside the command (``nemf --help`` stays free of torch), and writes every result through
+:func:`save_result`: on the input's rig, in ``--out-units`` else the input's (a BVH in centimetres, a
+glTF ``.glb`` in metres), turned to ``--out-up-axis`` else the input's (a ``.glb`` is always Y up).
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,11 +18,18 @@ from typing import Annotated
 import typer
 
 from nemf_apps.cli.errors import user_errors
+from nemf_apps.cli.rig_options import (
+    OutputOptions,
+    OutUnitsOpt,
+    OutUpAxisOpt,
+    RigOpt,
+    RotationFormatOpt,
+    parse_rig,
+)
 from nemf_core.io.formats import check_output_path
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS, MAX_ITERATIONS, check_iterations
 
 CheckpointOpt = Annotated[Path | None, typer.Option(help="checkpoint (default: the bundled model)")]
-BVH_UNITS = "cm"  # the length unit of every BVH a command writes
 DEFAULT_THREADS = (
     1  # one optimization at batch 1 gains nothing from a second thread, and loses 2x beside a busy core
 )
@@ -45,13 +54,27 @@ def check_request(dst: Path | None, iterations: int | None, limit: int = MAX_ITE
         check_iterations(iterations, limit)
 
 
-def save_result(motion, dst: Path) -> None:
-    """Write a result by ``dst``'s extension: BVH in centimetres (``BVH_UNITS``), JSON in the motion's
-    own units (those of the input), glTF (``.glb``) in metres, Y up."""
-    from nemf_core.io import save_motion
+def save_result(motion, dst: Path, out: OutputOptions | None = None) -> None:
+    """Write a result by ``dst``'s extension in ``out``'s conventions (:meth:`OutputOptions.save`; none
+    given: BVH in centimetres, ``rig_options.BVH_UNITS``, JSON in the motion's own units, those of the input, glTF
+    ``.glb`` in metres, Y up), units first, then the up axis."""
+    (out or OutputOptions()).save(motion, dst)
 
-    bvh = check_output_path(dst) == ".bvh"
-    save_motion(motion.to_units(BVH_UNITS) if bvh else motion, dst)
+
+def output_options(units: str | None, up_axis: str | None, rotation_format: str | None) -> OutputOptions:
+    """The checked ``--out-units``, ``--out-up-axis`` and ``--rotation-format`` (ValueError naming the
+    option, before any model loads)."""
+    return OutputOptions(units, up_axis, rotation_format).check()
+
+
+def keyframe_skeleton(path: Path, model_skeleton):
+    """The skeleton to read a keyframe document on: None (its own rig) when it has a ``skeleton`` block,
+    else the model's. A file that is not a JSON object is left to the keyframe reader to report."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        return model_skeleton
+    return None if isinstance(doc, dict) and "skeleton" in doc else model_skeleton
 
 
 @contextmanager
@@ -81,12 +104,19 @@ def reconstruct(
         float | None, typer.Option(help="output frame rate (the field renders any: 60, 120, 240)")
     ] = None,
     units: Annotated[str, typer.Option(help="length unit of a BVH input")] = "cm",
+    rig: RigOpt = "auto",
+    out_units: OutUnitsOpt = None,
+    out_up_axis: OutUpAxisOpt = None,
+    rotation_format: RotationFormatOpt = None,
     checkpoint: CheckpointOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
-    """Re-express a motion through the NeMF prior: encode, refine by test-time optimization, decode."""
+    """Re-express a motion through the NeMF prior: encode, refine by test-time optimization, decode. The
+    motion may be on any humanoid rig (--rig); the result comes back on it."""
     with user_errors():
         check_request(dst, iterations)
+        out_opts = output_options(out_units, out_up_axis, rotation_format)
+        rig_map = parse_rig(rig)
         use_threads(threads)
         from nemf_core.io import load_motion
         from nemf_core.model.checkpoint import load_checkpoint
@@ -97,8 +127,8 @@ def reconstruct(
             src, **({"units": units} if src.suffix.lower() == ".bvh" else {"skeleton": None})
         )
         with progress_bar(iterations) as progress:
-            out = run(model, motion, iterations=iterations, fps=fps, callback=progress)
-        save_result(out, dst)
+            out = run(model, motion, iterations=iterations, fps=fps, callback=progress, rig=rig_map)
+        save_result(out, dst, out_opts)
     typer.echo(f"{src} -> {dst}: {out.num_frames} frames at {out.fps:g} fps, {iterations} iterations")
 
 
@@ -129,13 +159,21 @@ def inbetween(
         float | None,
         typer.Option(min=0, help="weight of the foot-contact term in the energy (default: the model's)"),
     ] = None,
+    rig: RigOpt = "auto",
+    out_units: OutUnitsOpt = None,
+    out_up_axis: OutUpAxisOpt = None,
+    rotation_format: RotationFormatOpt = None,
     checkpoint: CheckpointOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
     """Fill the frames between keyframes with motion from the prior; the keyframes come back exactly.
-    Keyframes longer than the model's clip run in overlapping windows."""
+    Keyframes longer than the model's clip run in overlapping windows. A document with a skeleton block
+    is read on its own rig (mapped by --rig) and the result comes back on it; the result is at the
+    keyframes' frame rate."""
     with user_errors():
         check_request(dst, iterations)
+        out_opts = output_options(out_units, out_up_axis, rotation_format)
+        rig_map = parse_rig(rig)
         use_threads(threads)
         from nemf_core.io import keyframes as kfio
         from nemf_core.model.checkpoint import load_checkpoint
@@ -145,7 +183,8 @@ def inbetween(
         model = load_checkpoint(checkpoint)
         uses_encoder(model, start)  # an unknown start, or encoder without one, fails before any work
         n = default_iterations(model) if iterations is None else iterations
-        kf = kfio.load(keyframes, model.skeleton)  # any rate; longer than a clip: in windows
+        # any rate; longer than a clip: in windows; on the document's own rig when it has a skeleton
+        kf = kfio.load(keyframes, keyframe_skeleton(keyframes, model.skeleton))
         with progress_bar(n) as progress:
             out = run(
                 model,
@@ -155,8 +194,9 @@ def inbetween(
                 start=start,
                 foot_lock=foot_lock,
                 contact_weight=contact_weight,
+                rig=rig_map,
             )
-        save_result(out, dst)
+        save_result(out, dst, out_opts)
     typer.echo(
         f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes, {n} iterations"
         + (" from the keyframe encoder" if uses_encoder(model, start) else " from the SLERP fill")
@@ -164,16 +204,19 @@ def inbetween(
     )
 
 
-def _write_all(motions, out_dir: Path, stem: str, as_json: bool) -> list[Path]:
-    """One BVH (centimetres) per motion in ``out_dir``, and a JSON beside each when asked."""
+def _write_all(
+    motions, out_dir: Path, stem: str, as_json: bool, out: OutputOptions | None = None
+) -> list[Path]:
+    """One BVH (centimetres unless ``out`` says) per motion in ``out_dir``, and a JSON beside each when
+    asked."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for i, m in enumerate(motions):
         path = out_dir / f"{stem}_{i:03d}.bvh"
-        save_result(m, path)
+        save_result(m, path, out)
         paths.append(path)
         if as_json:
-            save_result(m, path.with_suffix(".json"))
+            save_result(m, path.with_suffix(".json"), out)
     return paths
 
 
@@ -191,19 +234,38 @@ def sample(
     count: Annotated[int, typer.Option(min=1, max=1000, help="how many motions")] = 4,
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     fps: Annotated[float | None, typer.Option(help="output frame rate (default: the model's)")] = None,
+    target_rig: Annotated[
+        Path | None,
+        typer.Option(
+            help="a .bvh or .json motion whose skeleton the results are put on (only its skeleton is used; "
+            "default: the model's)",
+            exists=True,
+            dir_okay=False,
+        ),
+    ] = None,
+    units: Annotated[str, typer.Option(help="length unit of a BVH --target-rig")] = "cm",
+    rig: RigOpt = "auto",
     as_json: JsonOpt = False,
+    out_units: OutUnitsOpt = None,
+    out_up_axis: OutUpAxisOpt = None,
+    rotation_format: RotationFormatOpt = None,
     checkpoint: CheckpointOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
-    """New motions from the prior (z ~ N(0, I)), with translation from the GMP."""
-    from nemf_core.model.checkpoint import load_checkpoint
-    from nemf_core.tasks.sample import sample_motions
-
+    """New motions from the prior (z ~ N(0, I)), with translation from the GMP, on the model's skeleton
+    or on --target-rig's (mapped by --rig)."""
     with user_errors():
+        out_opts = output_options(out_units, out_up_axis, rotation_format)
+        rig_map = parse_rig(rig)
         use_threads(threads)
-        paths = _write_all(
-            sample_motions(load_checkpoint(checkpoint), count, seed, fps), out_dir, "sample", as_json
+        from nemf_core.model.checkpoint import load_checkpoint
+        from nemf_core.tasks.sample import sample_motions
+
+        skeleton = None if target_rig is None else _load_input(target_rig, units).skeleton
+        motions = sample_motions(
+            load_checkpoint(checkpoint), count, seed, fps, skeleton=skeleton, rig=rig_map
         )
+        paths = _write_all(motions, out_dir, "sample", as_json, out_opts)
     typer.echo(f"wrote {len(paths)} motions to {out_dir}")
 
 
@@ -216,21 +278,32 @@ def interpolate(
         int, typer.Option(min=0, help=f"TTO steps to refine each motion's latents, at most {MAX_ITERATIONS}")
     ] = 0,
     units: Annotated[str, typer.Option(help="length unit of BVH inputs")] = "cm",
+    rig: RigOpt = "auto",
     as_json: JsonOpt = False,
+    out_units: OutUnitsOpt = None,
+    out_up_axis: OutUpAxisOpt = None,
+    rotation_format: RotationFormatOpt = None,
     checkpoint: CheckpointOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
-    """Decode the latent line between two motions."""
+    """Decode the latent line between two motions (on any rigs, mapped by --rig), on the first one's rig."""
     with user_errors():
         check_request(None, iterations)
+        out_opts = output_options(out_units, out_up_axis, rotation_format)
+        rig_map = parse_rig(rig)
         use_threads(threads)
         from nemf_core.model.checkpoint import load_checkpoint
         from nemf_core.tasks.blend import interpolate as run
 
         motions = run(
-            load_checkpoint(checkpoint), _load_input(a, units), _load_input(b, units), steps, iterations
+            load_checkpoint(checkpoint),
+            _load_input(a, units),
+            _load_input(b, units),
+            steps,
+            iterations,
+            rig=rig_map,
         )
-        paths = _write_all(motions, out_dir, "interp", as_json)
+        paths = _write_all(motions, out_dir, "interp", as_json, out_opts)
     typer.echo(f"wrote {len(paths)} motions to {out_dir}")
 
 
@@ -249,20 +322,31 @@ def compose(
         int, typer.Option(min=0, help=f"TTO steps to refine each motion's latents, at most {MAX_ITERATIONS}")
     ] = 0,
     units: Annotated[str, typer.Option(help="length unit of BVH inputs")] = "cm",
+    rig: RigOpt = "auto",
+    out_units: OutUnitsOpt = None,
+    out_up_axis: OutUpAxisOpt = None,
+    rotation_format: RotationFormatOpt = None,
     checkpoint: CheckpointOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
-    """Swap z_g: the body motion of LOCAL with the root orientation of GLOBAL, translation from the GMP."""
+    """Swap z_g: the body motion of LOCAL with the root orientation of GLOBAL, translation from the GMP;
+    on LOCAL's rig (either may be on any rig, mapped by --rig)."""
     with user_errors():
         check_request(dst, iterations)
+        out_opts = output_options(out_units, out_up_axis, rotation_format)
+        rig_map = parse_rig(rig)
         use_threads(threads)
         from nemf_core.model.checkpoint import load_checkpoint
         from nemf_core.tasks.blend import compose as run
 
         out = run(
-            load_checkpoint(checkpoint), _load_input(local, units), _load_input(global_, units), iterations
+            load_checkpoint(checkpoint),
+            _load_input(local, units),
+            _load_input(global_, units),
+            iterations,
+            rig=rig_map,
         )
-        save_result(out, dst)
+        save_result(out, dst, out_opts)
     typer.echo(f"wrote {dst}")
 
 
@@ -274,6 +358,9 @@ def fit(
     fps: Annotated[float | None, typer.Option(help="output frame rate (default: the input's)")] = None,
     iterations: Annotated[int | None, typer.Option(min=1, help="default: 500 per 32 frames")] = None,
     units: Annotated[str, typer.Option(help="length unit of a BVH input")] = "cm",
+    out_units: OutUnitsOpt = None,
+    out_up_axis: OutUpAxisOpt = None,
+    rotation_format: RotationFormatOpt = None,
     threads: ThreadsOpt = DEFAULT_THREADS,
 ) -> None:
     """Fit a single-motion NeMF (no trained prior: any skeleton, any length) and render it at any fps."""
@@ -281,13 +368,14 @@ def fit(
         from nemf_core.tasks.fit import FitConfig, fit_motion
 
         check_request(dst, iterations, FitConfig().max_iterations)
+        out_opts = output_options(out_units, out_up_axis, rotation_format)
 
         use_threads(threads)
         motion = _load_input(src, units)
         total = iterations or FitConfig().iterations_for(motion.num_frames)
         with progress_bar(total, "fitting") as progress:
             out = fit_motion(motion, fps=fps, iterations=total, callback=progress)
-        save_result(out, dst)
+        save_result(out, dst, out_opts)
     typer.echo(
         f"{src} -> {dst}: {out.num_frames} frames at {out.fps:g} fps, {out.skeleton.num_joints} joints"
     )

@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 from nemf_core.io import json_motion
 from nemf_core.model.checkpoint import NeMFModel
+from nemf_core.motion.axes import to_up_axis
 from nemf_core.motion.motion import Motion
 from nemf_core.tasks.blend import compose, interpolate
 from nemf_core.tasks.fit import fit_motion
@@ -35,6 +36,7 @@ def run_job(
     inputs = decode_inputs(spec, model.skeleton)
     opts = spec.get("options", {})
     kind = spec["kind"]
+    rig = opts.get("rig", "auto")
     if kind == "reconstruct":
         out = reconstruct(
             model,
@@ -43,6 +45,7 @@ def run_job(
             opts.get("fps"),
             callback=progress,
             should_stop=should_stop,
+            rig=rig,
         )
     elif kind == "inbetween":
         out = inbetween(
@@ -54,9 +57,17 @@ def run_job(
             start=opts.get("start", "auto"),
             foot_lock=opts.get("foot_lock", False),
             contact_weight=opts.get("contact_weight"),
+            rig=rig,
         )
     elif kind == "sample":
-        out = sample_motions(model, opts.get("count", 1), opts.get("seed", 0), opts.get("fps"))
+        out = sample_motions(
+            model,
+            opts.get("count", 1),
+            opts.get("seed", 0),
+            opts.get("fps"),
+            skeleton=inputs.get("skeleton"),
+            rig=rig,
+        )
     elif kind == "interpolate":
         out = interpolate(
             model,
@@ -67,6 +78,7 @@ def run_job(
             opts.get("fps"),
             callback=progress,
             should_stop=should_stop,
+            rig=rig,
         )
     elif kind == "compose":
         out = compose(
@@ -77,6 +89,7 @@ def run_job(
             opts.get("fps"),
             callback=progress,
             should_stop=should_stop,
+            rig=rig,
         )
     elif kind == "fit":
         out = fit_motion(
@@ -88,10 +101,22 @@ def run_job(
         )
     else:
         raise ValueError(f"unknown job kind {kind!r}")
-    return result_document(out)
+    return result_document(out, opts)
 
 
-def result_document(out: Motion | list[Motion]) -> dict:
+def result_document(out: Motion | list[Motion], options: dict | None = None) -> dict:
+    """``{"motion": doc}`` or ``{"motions": [...]}`` of JSON motion documents in the spec's output
+    conventions (``out_units``, ``out_up_axis``, ``rotation_format``; unset: the result's, which are the
+    input's)."""
+    options = options or {}
+
+    def document(m: Motion) -> dict:
+        if options.get("out_units"):
+            m = m.to_units(options["out_units"])
+        if options.get("out_up_axis"):
+            m = to_up_axis(m, options["out_up_axis"])
+        return json_motion.to_dict(m, options.get("rotation_format", "quat_wxyz"))
+
     if isinstance(out, list):
-        return {"motions": [json_motion.to_dict(m) for m in out]}
-    return {"motion": json_motion.to_dict(out)}
+        return {"motions": [document(m) for m in out]}
+    return {"motion": document(out)}

@@ -6,17 +6,21 @@ A spec is ``{"kind": KIND, "inputs": {...}, "options": {...}}``. Each motion inp
 | kind        | inputs                               | options                          |
 |-------------|--------------------------------------|----------------------------------|
 | reconstruct | motion                               | iterations, fps                  |
-| inbetween   | keyframes (keyframe JSON)            | iterations                       |
-| sample      | (none)                               | count, seed, fps                 |
+| inbetween   | keyframes (keyframe JSON)            | iterations, start, foot_lock, contact_weight |
+| sample      | (none)                               | count, seed, fps, skeleton (a target rig) |
 | interpolate | a, b                                 | steps, iterations, fps           |
 | compose     | local, global                        | iterations, fps                  |
 | fit         | motion (any skeleton)                | iterations, fps                  |
+
+Every kind but fit also takes ``rig`` (auto, a preset name or a map) and the output options
+``out_units``, ``out_up_axis`` and ``rotation_format``.
 
 The server decodes the inputs once to validate them before queuing; the worker decodes them again.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -39,8 +43,9 @@ MOTION_INPUTS = {
 
 def batch_key(spec: dict) -> tuple | None:
     """Jobs with equal keys can run in one batched optimization; None: this job runs alone. Only
-    in-betweenings batch: same keyframe length, iteration count (None: the model's default), start and
-    foot lock (other kinds are one clip of their own length, or no optimization)."""
+    in-betweenings batch: same keyframe length and rate, iteration count (None: the model's default),
+    start, foot lock, contact weight and rig map (other kinds are one clip of their own length, or no
+    optimization). Each job of a batch keeps its own skeleton and output options."""
     if spec.get("kind") != "inbetween":
         return None
     document = spec.get("inputs", {}).get("keyframes")
@@ -48,13 +53,16 @@ def batch_key(spec: dict) -> tuple | None:
     if not isinstance(length, int):
         return None
     opts = spec.get("options", {})
+    fps = document.get("fps")
     return (
         "inbetween",
         length,
+        fps if isinstance(fps, (int, float)) and not isinstance(fps, bool) else None,
         opts.get("iterations"),
         opts.get("start", "auto"),
         bool(opts.get("foot_lock")),
         opts.get("contact_weight"),
+        json.dumps(opts.get("rig", "auto"), sort_keys=True),
     )
 
 
@@ -91,32 +99,63 @@ def decode_motion(source: dict, skeleton: Skeleton | None, field: str, check_len
     return motion
 
 
+def on_own_rig(document, skeleton: Skeleton) -> bool:
+    """Whether a JSON motion or keyframe document is read on its own ``skeleton`` block: it has one, and
+    its joints are not just the model's (a document on the model's skeleton is read on the model's, in
+    any joint order, as before rigs)."""
+    if not isinstance(document, dict) or "skeleton" not in document:
+        return False
+    joints = document.get("joints")
+    return not (isinstance(joints, list) and sorted(map(str, joints)) == sorted(skeleton.names))
+
+
 def decode_keyframes(
     document: dict, skeleton: Skeleton, max_length: int | None, max_keyframes: int | None = None
 ) -> Keyframes:
-    """Keyframes on the model's skeleton, with lengths a model task takes for their units; errors name
-    ``keyframes.<field>``."""
+    """Keyframes on the model's skeleton or, with a ``skeleton`` block of another rig, on their own
+    (:func:`on_own_rig`), with lengths a model task takes for their units; errors name
+    ``keyframes.<field>``. ``max_length`` counts frames at the document's rate."""
     with _fields_under("keyframes"):
-        kf = keyframes_io.from_dict(document, skeleton, max_length=max_length, max_keyframes=max_keyframes)
+        on = None if on_own_rig(document, skeleton) else skeleton
+        kf = keyframes_io.from_dict(document, on, max_length=max_length, max_keyframes=max_keyframes)
         check_keyframe_lengths(kf)
     return kf
+
+
+def decode_target(source, field: str = "skeleton") -> Skeleton | None:
+    """The target rig of a sampling job: the skeleton of a JSON motion document (a dict) or of BVH text
+    (centimetres); None when not given."""
+    if source is None:
+        return None
+    if isinstance(source, str):
+        return decode_motion(bvh_source(source), None, field).skeleton
+    return decode_motion(json_source(source), None, field).skeleton
 
 
 def decode_inputs(
     spec: dict, skeleton: Skeleton, max_length: int | None = None, max_keyframes: int | None = None
 ) -> dict:
     """The spec's inputs as Motions (by input name) or, for in-betweening, ``{"keyframes": Keyframes}``
-    of at most ``max_length`` frames (None: any; longer than a clip runs in windows).
+    of at most ``max_length`` frames (None: any; longer than a clip runs in windows); for sampling,
+    ``{"skeleton": Skeleton}`` where the options name a target rig.
 
-    ``fit`` accepts any skeleton: a JSON document with its own ``skeleton`` block is read on it.
+    A JSON document with its own ``skeleton`` block of another rig is read on it (:func:`on_own_rig`;
+    ``fit`` reads every document with a block on it); the tasks map it onto the model's skeleton.
     """
     kind, inputs = spec["kind"], spec["inputs"]
     if kind == "inbetween":
         return {"keyframes": decode_keyframes(inputs["keyframes"], skeleton, max_length, max_keyframes)}
+    if kind == "sample":
+        target = decode_target(spec.get("options", {}).get("skeleton"))
+        return {} if target is None else {"skeleton": target}
     decoded = {}
     for name in MOTION_INPUTS.get(kind, ()):
         source = inputs[name]
-        own = kind == "fit" and isinstance(source.get("document"), dict) and "skeleton" in source["document"]
+        document = source.get("document")
+        if kind == "fit":
+            own = isinstance(document, dict) and "skeleton" in document
+        else:
+            own = on_own_rig(document, skeleton)
         decoded[name] = decode_motion(source, None if own else skeleton, name, check_lengths=kind != "fit")
     return decoded
 

@@ -174,6 +174,7 @@ def execute_batch(
             start=opts.get("start", "auto"),
             foot_lock=opts.get("foot_lock", False),
             contact_weight=opts.get("contact_weight"),
+            rig=opts.get("rig", "auto"),
         )
     except Exception as exc:
         log.info("batch of %d jobs failed (%s); running each alone", len(ready), exc)
@@ -185,7 +186,7 @@ def execute_batch(
         if stop.orphaned:
             log.warning("job %s abandoned: the server has exited", job.id)
             continue
-        recorder.record(job.id, _outcome(stop, result_document(motion)), stop)
+        recorder.record(job.id, _outcome(stop, result_document(motion, job.spec.get("options"))), stop)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """``GET /v1/model``: the loaded checkpoint's skeleton, frame rate, clip length, config, data and license,
-without the file system paths of the machine that trained it (``service.redaction``)."""
+without the file system paths of the machine that trained it (``service.redaction``). ``GET /v1/rigs``:
+the rig presets a request's skeleton may be mapped by."""
 
 from __future__ import annotations
 
@@ -42,4 +43,26 @@ def model_info(state: LoadedDep) -> dict:
             "euler_orders": list(sk.euler_orders),
         },
         **without_paths({name: meta.get(name) for name in SHOWN}),
+    }
+
+
+@router.get("/rigs", responses=error_responses(401, 503))
+def rigs(state: LoadedDep) -> dict:
+    """The rig presets a motion's skeleton is recognised as (``rig: "auto"``) or may be named by
+    (``rig: "<name>"``): for each, its description and the joint names it maps to each model joint,
+    first preferred (matched case-insensitively after any ``namespace:`` prefix). A request's ``rig`` may
+    also be an object ``{model joint: your joint}`` over the recognised preset."""
+    from nemf_core.rig import PRESETS
+
+    return {
+        "model_joints": list(state.skeleton.names),
+        "presets": [
+            {
+                "name": p.name,
+                "description": p.description,
+                "joints": {m: list(c) for m, c in p.candidates.items()},
+            }
+            for p in PRESETS.values()
+        ],
+        "map_format": {"Hips": "<your root joint>", "Spine": "<your first spine joint>"},
     }

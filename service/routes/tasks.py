@@ -16,10 +16,13 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Request
 from fastapi.responses import JSONResponse
 
+from nemf_core.io.keyframes import Keyframes
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import resampled_frames
-from nemf_core.tasks.common import onto_skeleton
+from nemf_core.motion.skeleton import Skeleton
+from nemf_core.rig import resolve_rig
 from nemf_core.tasks.fit import FitConfig
+from nemf_core.tasks.keyframe_rate import model_length
 from service import schemas
 from service.jobs.spec import decode_inputs, job_spec
 from service.problems import error_responses, invalid
@@ -59,18 +62,30 @@ OPTIONS_TEXT = (
 def _check_limits(state: ServiceState, spec: dict) -> None:
     """Decode the inputs (422 on any error) and apply the server's limits to them and the options."""
     s = state.settings
-    decoded = decode_inputs(spec, state.skeleton, s.max_inbetween_frames, s.max_keyframes)
+    decoded = decode_inputs(spec, state.skeleton, None, s.max_keyframes)
     fps = float(state.metadata["fps"])
     limit = s.max_reconstruct_frames if spec["kind"] == "reconstruct" else s.max_frames
-    for name, value in decoded.items():
-        if not isinstance(value, Motion):
-            continue
-        frames = resampled_frames(value.num_frames, value.fps, fps)
-        if frames > limit:
-            raise invalid(name, f"{frames} frames at {fps:g} fps is more than the limit of {limit}")
-        if spec["kind"] != "fit":
-            onto_skeleton(value, state.skeleton, state.adapter)  # SkeletonMismatchError -> 422
     opts = spec["options"]
+    rig = opts.get("rig", "auto")
+    for name, value in decoded.items():
+        if isinstance(value, Keyframes):
+            frames = model_length(value.length, value.fps, fps)
+            if frames > s.max_inbetween_frames:
+                raise invalid(
+                    "keyframes.length",
+                    f"{value.length} frames at {value.fps:g} fps are {frames} at the model's {fps:g} fps, "
+                    f"more than the limit of {s.max_inbetween_frames}",
+                )
+            if not value.skeleton.same_topology(state.skeleton):
+                resolve_rig(value.skeleton, state.skeleton, rig)  # RigMapError -> 422
+        elif isinstance(value, Skeleton):  # a sampling job's target rig
+            resolve_rig(value, state.skeleton, rig)
+        elif isinstance(value, Motion):
+            frames = resampled_frames(value.num_frames, value.fps, fps)
+            if frames > limit:
+                raise invalid(name, f"{frames} frames at {fps:g} fps is more than the limit of {limit}")
+            if spec["kind"] != "fit":
+                resolve_rig(value.skeleton, state.skeleton, rig)  # RigMapError -> 422
     if spec["kind"] == "fit" and "iterations" not in opts:
         opts["iterations"] = min(FitConfig().iterations_for(decoded["motion"].num_frames), s.max_iterations)
     if opts.get("iterations", 0) > s.max_iterations:

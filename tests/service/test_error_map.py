@@ -38,7 +38,10 @@ def _zero_quaternion() -> dict:
 
 
 def _other_skeleton() -> dict:
-    return json_motion.to_dict(walker(10, seed=1).to_units("m"))  # joint_Root kept: not the model's joints
+    """A rig no preset maps: the dataset's joints renamed."""
+    doc = json_motion.to_dict(walker(10, seed=1).to_units("m"))
+    doc["joints"] = [f"bone{i}" for i in range(len(doc["joints"]))]
+    return doc
 
 
 @pytest.mark.parametrize("make_doc", [_zero_quaternion, _other_skeleton], ids=["motion-format", "skeleton"])

@@ -289,7 +289,7 @@ def test_bvh_text_in_a_json_field_names_the_field_and_line(client):
 def test_bvh_of_another_skeleton_is_422(client, fixtures_dir):
     text = (fixtures_dir / "chain3_zxy.bvh").read_text()
     body = problem(client.post("/v1/compose", json={"local": text, "global": motion_doc(5)}), 422)
-    assert "does not match the model's" in body["detail"]
+    assert "no user joint found for the model's Hips" in body["detail"]
 
 
 # --- bytes -------------------------------------------------------------------------------------------

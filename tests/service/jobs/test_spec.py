@@ -43,16 +43,21 @@ def test_the_services_iteration_default_and_limit_are_the_cores():
 def test_an_inbetweening_without_an_iteration_count_batches_with_the_default(skeleton):
     doc = motion_doc(40)
     spec = job_spec("inbetween", {"keyframes": _keyframes(doc)}, {})
-    assert batch_key(spec) == ("inbetween", 40, None, "auto", False, None)
-    opts = {"foot_lock": True, "start": "slerp", "contact_weight": 1.0}
+    assert batch_key(spec) == ("inbetween", 40, 30, None, "auto", False, None, '"auto"')
+    opts = {"foot_lock": True, "start": "slerp", "contact_weight": 1.0, "rig": {"Hips": "Hips"}}
     assert batch_key(job_spec("inbetween", {"keyframes": _keyframes(doc)}, opts)) == (
         "inbetween",
         40,
+        30,
         None,
         "slerp",
         True,
         1.0,
+        '{"Hips": "Hips"}',
     )
+    # keyframes at another rate run in another batch (a batch has one rate)
+    other = {**_keyframes(doc), "fps": 120}
+    assert batch_key(job_spec("inbetween", {"keyframes": other}, {}))[2] == 120
 
 
 def test_a_motion_a_hundred_times_too_large_is_refused_naming_the_input(skeleton):

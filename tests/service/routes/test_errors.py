@@ -105,4 +105,6 @@ def test_unknown_routes_answer_in_the_same_format(client):
 def test_a_bvh_of_another_skeleton_is_422_before_queuing(client, fixtures_dir):
     text = (fixtures_dir / "chain3_zxy.bvh").read_text()
     body = _problem(client.post("/v1/reconstruct", content=text, headers={"content-type": "text/plain"}), 422)
-    assert body["title"] == "Unusable input" and "does not match the model's" in body["detail"]
+    assert body["title"] == "Rig not mapped" and "no user joint found for the model's Hips" in body["detail"]
+    assert body["type"].endswith("rig-not-mapped") and '{"Hips": ' in body["detail"]  # the map format
+    assert {e["field"] for e in body["errors"]} >= {"rig", "rig.Hips", "rig.Toes_R"}
