@@ -140,3 +140,15 @@ def test_sampling_on_a_target_rig(client, cmu_120):
     assert wait_for(client, job["id"])["status"] == "succeeded"
     motions = client.get(f"/v1/jobs/{job['id']}/result").json()["motions"]
     assert len(motions) == 2 and all(m["joints"] == list(cmu_120.skeleton.names) for m in motions)
+
+
+def test_the_inbetweening_length_limit_counts_frames_at_the_models_rate(client, cmu_120):
+    limit = client.app.state.service.settings.max_inbetween_frames  # frames at 30 fps
+    doc = {**_keyframes(cmu_120, [0]), "length": 4 * (limit - 1) + 2}  # one more frame at 30 fps
+    answer = client.post("/v1/inbetween", json={"keyframes": doc, "iterations": 1})
+    assert answer.status_code == 422 and answer.json()["errors"][0]["field"] == "keyframes.length"
+    assert f"{limit + 1} at the model's 30 fps" in answer.json()["detail"]
+    doc["length"] -= 1  # 4 (limit - 1) + 1 frames at 120 fps span exactly the limit at 30 fps
+    job = client.post("/v1/inbetween", json={"keyframes": doc, "iterations": 1})
+    assert job.status_code == 202, job.text
+    client.delete(f"/v1/jobs/{job.json()['id']}")
