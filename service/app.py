@@ -23,7 +23,7 @@ from service import metrics as metrics_routes
 from service.docs import install_docs
 from service.jobs.monitor import JobMonitor
 from service.jobs.pool import WorkerPool
-from service.jobs.store import JobStore
+from service.jobs.stores import open_store
 from service.logs import configure_logging
 from service.metrics import Metrics
 from service.middleware import BodyDeadlineMiddleware, RequestMiddleware
@@ -35,7 +35,7 @@ from service.state import ServiceState, require_api_key
 
 def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceState:
     """Open the store, fail jobs a dead server left running, read the model metadata, start the pool."""
-    store = JobStore(settings.database)
+    store = open_store(settings.database)
     store.fail_running("server restarted while running")
     store.purge_finished(settings.result_retention_s)
     state = ServiceState(settings, store)

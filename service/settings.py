@@ -12,6 +12,7 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from nemf_core.optimization.iterations import MAX_ITERATIONS
 from service.jobs.store import DEFAULT_STORE_RETRY_S
+from service.jobs.stores import parse_database
 
 API_KEY = re.compile(r"[!-~]+")  # what a NEMF_API_KEY may be (Settings._header_safe_key)
 MAX_DEFAULT_WORKERS = 8  # each worker process holds the model once; more workers must be asked for
@@ -70,7 +71,9 @@ class Settings(BaseSettings):
     # under the 10 s that `docker stop` waits before SIGKILL
     drain_timeout_s: float = Field(8.0, ge=0)
     result_retention_s: float = Field(86400.0, gt=0)
-    database: Path = Field(default_factory=lambda: Path.cwd() / "nemf-jobs.sqlite3")
+    # the job store (service.jobs.stores): a SQLite file (a path or sqlite:///abs/path, read as a Path) or a
+    # PostgreSQL URL (postgresql://..., kept as text) that servers on several machines share
+    database: Path | str = Field(default_factory=lambda: Path.cwd() / "nemf-jobs.sqlite3")
     api_key: str | None = None
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     host: str = "127.0.0.1"
@@ -102,6 +105,14 @@ class Settings(BaseSettings):
                     f"CORS origins are explicit origins such as https://tool.example.com:8080, got {origin!r}"
                 )
         return origins
+
+    @field_validator("database")
+    @classmethod
+    def _known_database(cls, database: Path | str) -> Path | str:
+        try:
+            return parse_database(database)
+        except ValueError as exc:
+            raise ValueError(f"NEMF_DATABASE: {exc}") from None
 
     @field_validator("log_level", mode="before")
     @classmethod

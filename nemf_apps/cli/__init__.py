@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from nemf_apps.cli import bench, convert, data, info, serve, tasks, train
+from nemf_apps.cli import bench, convert, data, db, info, serve, tasks, train
 
 app = typer.Typer(
     name="nemf",
@@ -16,6 +16,7 @@ app = typer.Typer(
 app.add_typer(data.app, name="data")
 app.add_typer(train.app, name="train")
 app.add_typer(bench.app, name="bench")
+app.add_typer(db.app, name="db")
 app.command("convert")(convert.convert)
 app.command("info")(info.info)
 app.command("rigs")(info.rigs)

@@ -1,14 +1,20 @@
-"""The job store: one SQLite table in WAL mode, shared by the server process and its workers.
+"""The job store: one table of jobs, shared by the server process and its workers.
 
-Every method opens its own short-lived connection, so one store object is safe in any thread and each
-worker process makes its own. Job states are ``service.jobs.status.JobStatus``:
+``BaseJobStore`` is the interface; ``JobStore`` keeps them in a SQLite file in WAL mode (one machine), and
+``service.jobs.store_postgres.PostgresJobStore`` in PostgreSQL (servers on several machines), with the same
+semantics. ``service.jobs.stores.open_store(NEMF_DATABASE)`` opens the one a setting names.
+
+Every method takes a connection of its own (SQLite: a short-lived one; PostgreSQL: one of the couple it
+keeps), so one store object is safe in any thread and each worker process makes its own. Job states are ``service.jobs.status.JobStatus``:
 ``queued -> running -> succeeded | failed | cancelled`` (``queued -> cancelled`` directly when a queued
 job is cancelled).
 
 Restart policy: a job found ``running`` when the server starts was held by a process that no longer
 exists; it is marked failed ("server restarted while running"), not re-run, because a job that crashed
 its process could crash the next one. Queued jobs survive restarts and run. A job the server itself
-interrupted while draining (``requeue_running``) goes back to the queue.
+interrupted while draining (``requeue_running``) goes back to the queue. Jobs are held by worker pid
+only: servers sharing one PostgreSQL database must not start while another runs jobs (a starting server
+fails every running job), until jobs are held by a server's own id.
 
 Storage failures (a read-only file, a full disk, a corrupt or locked database) raise
 ``StoreUnavailableError`` from every method, which the service answers with 503. ``check_writable``
@@ -21,6 +27,7 @@ import json
 import sqlite3
 import time
 import uuid
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -95,7 +102,9 @@ class Job:
     worker_pid: int | None
 
     @classmethod
-    def from_row(cls, row: sqlite3.Row) -> Job:
+    def from_row(cls, row) -> Job:
+        """From a row read by column name (a ``sqlite3.Row``, a psycopg ``dict_row``)."""
+
         def decoded(text):
             return None if text is None else json.loads(text)
 
@@ -117,7 +126,83 @@ class JobTimes(NamedTuple):
     finished_at: float | None
 
 
-class JobStore:
+class BaseJobStore(ABC):
+    """What every job store does; ``JobStore`` (SQLite) documents each method. Each one opens its own
+    connection (or takes one from a pool), so a store object is safe in any thread, and each raises
+    StoreUnavailableError when the storage fails."""
+
+    @abstractmethod
+    def create(
+        self,
+        kind: str,
+        spec: dict,
+        queue_limit: int,
+        idempotency_key: str | None = None,
+        body_hash: str | None = None,
+    ) -> tuple[Job, bool]: ...
+
+    @abstractmethod
+    def claim(self, worker_pid: int) -> Job | None: ...
+
+    @abstractmethod
+    def claim_like(
+        self, worker_pid: int, job: Job, limit: int, key: Callable[[dict], object], scan: int = 256
+    ) -> list[Job]: ...
+
+    @abstractmethod
+    def update_progress(self, job_id: str, iteration: int, total: int, loss: float) -> None: ...
+
+    def succeed(self, job_id: str, result: dict) -> None:
+        self._finish(job_id, JobStatus.SUCCEEDED, result=result)
+
+    def fail(self, job_id: str, error: dict) -> None:
+        self._finish(job_id, JobStatus.FAILED, error=error)
+
+    def mark_cancelled(self, job_id: str) -> None:
+        self._finish(job_id, JobStatus.CANCELLED)
+
+    @abstractmethod
+    def _finish(
+        self, job_id: str, status: JobStatus, result: dict | None = None, error: dict | None = None
+    ) -> None: ...
+
+    @abstractmethod
+    def request_cancel(self, job_id: str) -> Job | None: ...
+
+    @abstractmethod
+    def cancel_requested(self, job_id: str) -> bool: ...
+
+    @abstractmethod
+    def get(self, job_id: str) -> Job | None: ...
+
+    @abstractmethod
+    def recent(self, limit: int = 50) -> list[Job]: ...
+
+    @abstractmethod
+    def count(self, status: JobStatus | str) -> int: ...
+
+    @abstractmethod
+    def changed_since(self, since: float) -> list[JobTimes]: ...
+
+    @abstractmethod
+    def fail_running(self, reason: str, worker_pid: int | None = None) -> int: ...
+
+    @abstractmethod
+    def requeue_running(self, worker_pid: int) -> int: ...
+
+    @abstractmethod
+    def check_writable(self) -> None: ...
+
+    @abstractmethod
+    def purge_finished(self, older_than_s: float) -> int: ...
+
+
+def interrupted_error(reason: str) -> str:
+    """The error (JSON text) that ``fail_running`` records."""
+    return json.dumps({"title": "Job interrupted", "detail": reason})
+
+
+class JobStore(BaseJobStore):
     """Jobs in the SQLite file at ``path`` (created with its table on first use)."""
 
     def __init__(self, path: str | Path):
@@ -234,15 +319,6 @@ class JobStore:
                 (iteration, total, loss, job_id, RUNNING),
             )
 
-    def succeed(self, job_id: str, result: dict) -> None:
-        self._finish(job_id, JobStatus.SUCCEEDED, result=result)
-
-    def fail(self, job_id: str, error: dict) -> None:
-        self._finish(job_id, JobStatus.FAILED, error=error)
-
-    def mark_cancelled(self, job_id: str) -> None:
-        self._finish(job_id, JobStatus.CANCELLED)
-
     def _finish(
         self, job_id: str, status: JobStatus, result: dict | None = None, error: dict | None = None
     ) -> None:
@@ -305,7 +381,7 @@ class JobStore:
 
     def fail_running(self, reason: str, worker_pid: int | None = None) -> int:
         """Fail the running jobs (all of them, or those held by ``worker_pid``); returns how many."""
-        error = json.dumps({"title": "Job interrupted", "detail": reason})
+        error = interrupted_error(reason)
         where, args = "status = ?", (RUNNING,)
         if worker_pid is not None:
             where, args = "status = ? AND worker_pid = ?", (RUNNING, worker_pid)

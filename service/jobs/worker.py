@@ -33,6 +33,7 @@ from service.errors import job_error
 from service.jobs.spec import batch_key
 from service.jobs.status import JobStatus
 from service.jobs.store import DEFAULT_STORE_RETRY_S, Job, JobStore, StoreUnavailableError
+from service.jobs.stores import open_store
 
 PROGRESS_EVERY = 5
 CANCEL_POLL_S = 0.2
@@ -404,7 +405,7 @@ def _open_store(database: str, stop) -> JobStore:
     """The job store, retried while it cannot be opened (a replacement worker during a storage fault)."""
     while True:
         try:
-            return JobStore(database)
+            return open_store(database)  # a path or a PostgreSQL URL (service.jobs.stores)
         except StoreUnavailableError as exc:
             log.warning("job store unavailable, retrying in %g s: %s", STORE_RETRY_EVERY_S, exc)
             if stop.wait(STORE_RETRY_EVERY_S) or not parent_alive():
