@@ -34,17 +34,30 @@ from service.state import ServiceState, require_api_key
 
 
 def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceState:
-    """Open the store, fail jobs a dead server left running, read the model metadata, start the pool."""
+    """Open the store, fail jobs a dead server left running (SQLite; on PostgreSQL the sweeper fails jobs
+    whose worker stopped heartbeating), read the model metadata, start the pool (unless
+    ``local_workers`` is off: an API replica)."""
     store = open_store(settings.database)
-    store.fail_running("server restarted while running")
-    store.purge_finished(settings.result_retention_s)
     state = ServiceState(settings, store)
+    if isinstance(settings.database, str):  # PostgreSQL: heartbeats, not a start, decide which jobs are lost
+        from service.jobs import queue_procrastinate
+
+        queue_procrastinate.upgrade_schema(store)
+        state.queue = queue_procrastinate.QueueClient(store)
+        lost_after_s = settings.worker_lost_after_s
+        state.sweeper = queue_procrastinate.Sweeper(store, state.queue, lost_after_s)
+        state.sweeper.start()
+    else:
+        store.fail_running("server restarted while running")
+    store.purge_finished(settings.result_retention_s)
     try:
         state.metadata = read_metadata(settings.checkpoint or DEFAULT_CHECKPOINT)
         state.skeleton = Skeleton.from_dict(state.metadata["skeleton"])
         state.adapter = model_adapter(state.metadata)
     except (CheckpointError, KeyError, ValueError) as exc:
         state.model_error = f"cannot read the checkpoint: {exc}"
+        return state
+    if not settings.local_workers:  # an API replica: `nemf worker`s run the jobs
         return state
     state.pool = WorkerPool(settings, store, restarts=None if metrics is None else metrics.worker_restarts)
     state.pool.start()
@@ -76,6 +89,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if state.pool is not None:
                 state.pool.stop(settings.drain_timeout_s)
             monitor.stop()
+            if state.sweeper is not None:
+                state.sweeper.stop()
+            if state.queue is not None:
+                state.queue.close()
 
     app = FastAPI(
         title="nemf",

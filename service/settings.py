@@ -71,6 +71,15 @@ class Settings(BaseSettings):
     # under the 10 s that `docker stop` waits before SIGKILL
     drain_timeout_s: float = Field(8.0, ge=0)
     result_retention_s: float = Field(86400.0, gt=0)
+    # False: an API replica that spawns no worker processes (`nemf serve --no-workers`); `nemf worker`s on
+    # the same PostgreSQL database run the jobs (service.jobs.queue_procrastinate)
+    local_workers: bool = True
+    # `nemf worker`: jobs one worker process runs at once (threads sharing the model)
+    worker_concurrency: int = Field(1, ge=1)
+    # PostgreSQL: workers heartbeat the jobs they run every heartbeat_s; a running job without a heartbeat
+    # for worker_lost_after_s (at least 3 heartbeats) is failed ("worker lost"; service.jobs.queue_procrastinate)
+    heartbeat_s: float = Field(5.0, gt=0)
+    worker_lost_after_s: float = Field(30.0, gt=0)
     # the job store (service.jobs.stores): a SQLite file (a path or sqlite:///abs/path, read as a Path) or a
     # PostgreSQL URL (postgresql://..., kept as text) that servers on several machines share
     database: Path | str = Field(default_factory=lambda: Path.cwd() / "nemf-jobs.sqlite3")
@@ -133,6 +142,24 @@ class Settings(BaseSettings):
                 "more; leave NEMF_API_KEY unset to run without one"
             )
         return key
+
+    @model_validator(mode="after")
+    def _heartbeats_before_loss(self):
+        if self.worker_lost_after_s < 3 * self.heartbeat_s:
+            raise ValueError(
+                "NEMF_WORKER_LOST_AFTER_S must be at least 3 x NEMF_HEARTBEAT_S, or a slow heartbeat fails a "
+                "live worker's job"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _replica_needs_postgres(self):
+        if not self.local_workers and not isinstance(self.database, str):
+            raise ValueError(
+                "NEMF_LOCAL_WORKERS=false (nemf serve --no-workers) needs a PostgreSQL NEMF_DATABASE: "
+                "nothing else would run the jobs of a SQLite one"
+            )
+        return self
 
     @model_validator(mode="after")
     def _default_workers(self):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import hmac
 from dataclasses import dataclass, field
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 from fastapi import Depends, Header, Request
 
@@ -16,6 +16,9 @@ from service.jobs.store import JobStore
 from service.problems import Problem
 from service.settings import Settings
 
+if TYPE_CHECKING:
+    from service.jobs.queue_procrastinate import QueueClient, Sweeper
+
 
 @dataclass
 class ServiceState:
@@ -25,6 +28,8 @@ class ServiceState:
     settings: Settings
     store: JobStore
     pool: WorkerPool | None = None
+    queue: QueueClient | None = None  # PostgreSQL: Procrastinate (service.jobs.queue_procrastinate)
+    sweeper: Sweeper | None = None  # PostgreSQL: fails lost jobs, defers undeferred ones
     metadata: dict | None = None
     skeleton: Skeleton | None = None
     model_error: str | None = None

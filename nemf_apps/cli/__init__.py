@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from nemf_apps.cli import bench, convert, data, db, info, serve, tasks, train
+from nemf_apps.cli import bench, convert, data, db, info, serve, tasks, train, worker
 
 app = typer.Typer(
     name="nemf",
@@ -27,6 +27,7 @@ app.command("interpolate")(tasks.interpolate)
 app.command("compose")(tasks.compose)
 app.command("fit")(tasks.fit)
 app.command("serve")(serve.serve)
+app.command("worker")(worker.worker)
 
 
 def main() -> None:

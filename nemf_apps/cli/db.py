@@ -1,5 +1,6 @@
 """``nemf db upgrade``: bring the job database's schema to this version's (PostgreSQL: apply the pending
-migrations of ``service.jobs.migrations``; SQLite: create the table if missing). Idempotent: a current
+migrations of ``service.jobs.migrations``, then Procrastinate's queue schema if its tables are missing;
+SQLite: create the table if missing). Idempotent: a current
 database is left as it is. The servers apply pending migrations on start too; this runs them ahead of a
 rollout, or with a role the servers do not have."""
 
@@ -39,6 +40,12 @@ def upgrade(
             store = PostgresJobStore(target, migrate=False)
             before, after = store.upgrade()
             typer.echo(f"PostgreSQL job database {store!r}: schema version {before} -> {after}")
+            from procrastinate import __version__ as procrastinate_version
+
+            from service.jobs.queue_procrastinate import upgrade_schema
+
+            done = "applied" if upgrade_schema(store) else "present"
+            typer.echo(f"Procrastinate {procrastinate_version} queue schema: {done}")
         else:
             JobStore(target)
             typer.echo(f"SQLite job database {target}: schema current (created if missing; not versioned)")

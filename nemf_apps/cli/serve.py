@@ -21,6 +21,8 @@ from typing import Annotated
 
 import typer
 
+from nemf_apps.cli.errors import user_errors
+
 REPEAT_LOG_S = 10.0
 
 
@@ -46,6 +48,14 @@ def serve(
             "gains nothing at batch 1 and runs 2-4x slower beside a busy core)",
         ),
     ] = None,
+    no_workers: Annotated[
+        bool,
+        typer.Option(
+            "--no-workers",
+            help="an API replica: spawn no worker processes; `nemf worker`s on the same PostgreSQL "
+            "NEMF_DATABASE run the jobs",
+        ),
+    ] = False,
 ) -> None:
     """Serve the motion tasks over HTTP; other settings come from NEMF_* environment variables
     (README, "The service"). Each worker process holds the model and runs one job (or one batch) at a
@@ -62,7 +72,10 @@ def serve(
         "workers": workers,
         "threads_per_worker": threads_per_worker,
     }
-    settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
+    if no_workers:
+        overrides["local_workers"] = False
+    with user_errors():
+        settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
     app = create_app(settings)
 
     class DrainingServer(uvicorn.Server):

@@ -78,6 +78,7 @@ class WorkerPool:
             s.batch_size,
             s.store_retry_s,
             report,
+            s.heartbeat_s,
         )
         proc = self._ctx.Process(target=worker_main, args=args, name="nemf-worker", daemon=True)
         proc.start()

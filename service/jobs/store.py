@@ -9,12 +9,13 @@ keeps), so one store object is safe in any thread and each worker process makes 
 ``queued -> running -> succeeded | failed | cancelled`` (``queued -> cancelled`` directly when a queued
 job is cancelled).
 
-Restart policy: a job found ``running`` when the server starts was held by a process that no longer
-exists; it is marked failed ("server restarted while running"), not re-run, because a job that crashed
-its process could crash the next one. Queued jobs survive restarts and run. A job the server itself
-interrupted while draining (``requeue_running``) goes back to the queue. Jobs are held by worker pid
-only: servers sharing one PostgreSQL database must not start while another runs jobs (a starting server
-fails every running job), until jobs are held by a server's own id.
+Restart policy: on SQLite, a job found ``running`` when the server starts was held by a process that no
+longer exists; it is marked failed ("server restarted while running"), not re-run, because a job that
+crashed its process could crash the next one. Queued jobs survive restarts and run. A job the server
+itself interrupted while draining (``requeue_running``) goes back to the queue. On PostgreSQL a starting
+server fails no running job (others' workers may hold them): the workers heartbeat their jobs and a job
+without a heartbeat for ``NEMF_WORKER_LOST_AFTER_S`` is failed ("worker lost"), by the same rule
+(``service.jobs.queue_procrastinate``).
 
 Storage failures (a read-only file, a full disk, a corrupt or locked database) raise
 ``StoreUnavailableError`` from every method, which the service answers with 503. ``check_writable``

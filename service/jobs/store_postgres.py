@@ -63,6 +63,7 @@ from service.jobs.stores import check_postgres_url
 CREATE_LOCK = 0x6E656D66_0000_0002  # pg_advisory_xact_lock key ("nemf", 2) held while queueing a job
 CONNECT_TIMEOUT_S = 10
 POOL_SIZE = 2  # idle connections a store keeps
+DB_NOW = "extract(epoch FROM clock_timestamp())"  # the database's clock: one for every machine's heartbeats
 PING_AFTER_S = 2.0  # a kept connection idle longer is checked before it is used again
 STORAGE_ERRORS = (psycopg.OperationalError, psycopg.InternalError, psycopg.InterfaceError)
 """What a failing server raises: connection lost or refused, admin shutdown, disk full, too many
@@ -210,7 +211,7 @@ class PostgresJobStore(BaseJobStore):
         Jobs other workers are taking at this moment are skipped, not waited for."""
         with self._connect() as db:
             row = db.execute(
-                "UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s WHERE id = ("
+                f"UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, heartbeat_at = {DB_NOW} WHERE id = ("
                 " SELECT id FROM jobs WHERE status = %s ORDER BY created_at, seq LIMIT 1 FOR UPDATE SKIP LOCKED"
                 ") RETURNING *",
                 (RUNNING, time.time(), worker_pid, QUEUED),
@@ -234,7 +235,7 @@ class PostgresJobStore(BaseJobStore):
             if not ids:
                 return []
             taken = db.execute(
-                "UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s"
+                f"UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, heartbeat_at = {DB_NOW}"
                 " WHERE id = ANY(%s) AND status = %s RETURNING *",
                 (RUNNING, job.started_at or time.time(), worker_pid, ids, QUEUED),  # they start with ``job``
             ).fetchall()
@@ -340,10 +341,87 @@ class PostgresJobStore(BaseJobStore):
             ).rowcount
             requeued = db.execute(
                 "UPDATE jobs SET status = %s, started_at = NULL, worker_pid = NULL, iteration = NULL,"
-                " total = NULL, loss = NULL WHERE status = %s AND worker_pid = %s",
+                " total = NULL, loss = NULL, heartbeat_at = NULL, queue_job_id = NULL"
+                " WHERE status = %s AND worker_pid = %s",
                 (QUEUED, RUNNING, worker_pid),
             ).rowcount
         return cancelled + requeued
+
+    # Jobs run by workers on other machines (service.jobs.queue_procrastinate): heartbeats on the database's
+    # clock, the Procrastinate job that runs each one.
+
+    def claim_id(self, job_id: str, worker_pid: int) -> Job | None:
+        """Take job ``job_id`` if it is still queued (now ``running``, held by ``worker_pid``, its heartbeat
+        now), else None: another worker took it, or it was cancelled."""
+        with self._connect() as db:
+            row = db.execute(
+                f"UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, heartbeat_at = {DB_NOW}"
+                " WHERE id = %s AND status = %s RETURNING *",
+                (RUNNING, time.time(), worker_pid, job_id, QUEUED),
+            ).fetchone()
+        return None if row is None else Job.from_row(row)
+
+    def heartbeat(self, job_ids: list[str]) -> None:
+        """Say the worker running these jobs is alive (their ``heartbeat_at``: the database's now)."""
+        with self._connect() as db:
+            db.execute(
+                f"UPDATE jobs SET heartbeat_at = {DB_NOW} WHERE id = ANY(%s) AND status = %s",
+                (list(job_ids), RUNNING),
+            )
+
+    def fail_stale(self, timeout_s: float, reason: str = "worker lost") -> list[tuple[str, int | None]]:
+        """Fail the running jobs whose heartbeat (or start, before any) is older than ``timeout_s`` seconds
+        of the database's clock; returns their ids with their Procrastinate job's."""
+        with self._connect() as db:
+            rows = db.execute(
+                "UPDATE jobs SET status = %s, error = %s, finished_at = %s"
+                f" WHERE status = %s AND COALESCE(heartbeat_at, started_at) < {DB_NOW} - %s"
+                " RETURNING id, queue_job_id",
+                (JobStatus.FAILED.value, interrupted_error(reason), time.time(), RUNNING, timeout_s),
+            ).fetchall()
+        return [(r["id"], r["queue_job_id"]) for r in rows]
+
+    def requeue_job(self, job_id: str) -> int:
+        """Put running job ``job_id`` back in the queue (progress cleared, to be deferred again) after its
+        worker was stopped mid-job; cancelled instead if a cancel was requested. Returns 1, or 0 if it was
+        not running."""
+        with self._connect() as db:
+            return db.execute(
+                "UPDATE jobs SET"
+                " status = CASE WHEN cancel_requested THEN %(cancelled)s ELSE %(queued)s END,"
+                " finished_at = CASE WHEN cancel_requested THEN %(now)s END,"
+                " started_at = CASE WHEN cancel_requested THEN started_at END,"
+                " worker_pid = NULL, iteration = NULL, total = NULL, loss = NULL, heartbeat_at = NULL,"
+                " queue_job_id = NULL WHERE id = %(id)s AND status = %(running)s",
+                {
+                    "cancelled": JobStatus.CANCELLED.value,
+                    "queued": QUEUED,
+                    "running": RUNNING,
+                    "now": time.time(),
+                    "id": job_id,
+                },
+            ).rowcount
+
+    def set_queue_job(self, job_id: str, queue_job_id: int) -> None:
+        with self._connect() as db:
+            db.execute("UPDATE jobs SET queue_job_id = %s WHERE id = %s", (queue_job_id, job_id))
+
+    def queue_job(self, job_id: str) -> int | None:
+        """The id of the Procrastinate job that runs job ``job_id`` (None: not deferred, or unknown)."""
+        with self._connect() as db:
+            row = db.execute("SELECT queue_job_id FROM jobs WHERE id = %s", (job_id,)).fetchone()
+        return None if row is None else row["queue_job_id"]
+
+    def undeferred(self, older_than_s: float, limit: int = 100) -> list[str]:
+        """Queued jobs without a Procrastinate job, created over ``older_than_s`` seconds ago (their
+        deferral failed, or they were queued again), oldest first."""
+        with self._connect() as db:
+            rows = db.execute(
+                "SELECT id FROM jobs WHERE status = %s AND queue_job_id IS NULL"
+                f" AND created_at < {DB_NOW} - %s ORDER BY created_at, seq LIMIT %s",
+                (QUEUED, older_than_s, limit),
+            ).fetchall()
+        return [r["id"] for r in rows]
 
     def check_writable(self) -> None:
         """Write one tiny row (the ``probe`` table's only one): raises StoreUnavailableError while the store

@@ -14,11 +14,13 @@ becomes a failure that says so ("the result (2.1 MB) could not be stored ..."), 
 that fails, the worker keeps it and writes it before it claims another job (or the next server start fails
 the job). A worker whose server has exited (killed without a chance to stop its pool) abandons its job
 unrecorded and exits; the next server start fails that job ("server restarted while running"), as for any
-job it finds running.
+job it finds running. On a PostgreSQL store a worker also heartbeats the jobs it runs (``heartbeat_s``),
+and ``execute`` is the body of the Procrastinate task too (``service.jobs.queue_procrastinate``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import logging
@@ -75,8 +77,10 @@ class StopCheck:
         timeout_s: float,
         poll_s: float = CANCEL_POLL_S,
         server_alive: Callable[[], bool] = parent_alive,
+        abort: Callable[[], bool] | None = None,
     ):
         self.store, self.job_id, self.poll_s, self.server_alive = store, job_id, poll_s, server_alive
+        self.abort = abort  # another source of cancellation (Procrastinate's abort request), read each poll
         self.timeout_s, self.deadline = timeout_s, time.monotonic() + timeout_s
         self.cancelled = self.timed_out = self.orphaned = False
         self._next_poll = 0.0
@@ -92,6 +96,8 @@ class StopCheck:
                 self.cancelled = self.store.cancel_requested(self.job_id)
             except StoreUnavailableError:  # ask again at the next poll
                 pass
+            if self.abort is not None and self.abort():
+                self.cancelled = True
         return self.cancelled or self.timed_out or self.orphaned
 
 
@@ -102,13 +108,15 @@ def execute(
     timeout_s: float,
     server_alive: Callable[[], bool] = parent_alive,
     recorder: Recorder | None = None,
+    abort: Callable[[], bool] | None = None,
 ) -> None:
     """Run one claimed job and record its outcome (succeeded, failed or cancelled) with ``recorder``
-    (default: one on ``store`` with the default retry time); nothing is recorded once the server is gone."""
+    (default: one on ``store`` with the default retry time); nothing is recorded once the server is gone.
+    ``abort``: True once the job is to be cancelled, beside the store's flag (a queue's abort request)."""
     from service.jobs.runner import run_job
 
     recorder = recorder or Recorder(store, server_alive=server_alive)
-    stop = StopCheck(store, job.id, timeout_s, server_alive=server_alive)
+    stop = StopCheck(store, job.id, timeout_s, server_alive=server_alive, abort=abort)
     try:
         result = run_job(model, job.spec, ProgressWriter(store, job.id), stop)
     except Exception as exc:  # any input may be bad; the worker must survive it
@@ -355,12 +363,14 @@ def worker_main(
     batch_size: int = 1,
     store_retry_s: float = DEFAULT_STORE_RETRY_S,
     store_report=None,
+    heartbeat_s: float = 5.0,
 ) -> None:
     """Process entry point (``multiprocessing`` spawn target). ``loaded`` and ``stop`` are Events.
     ``log_level``: set up JSON logs at that level (the server does when it logs JSON itself).
     ``batch_size``: up to this many queued jobs that ``batch_key`` groups run in one optimization.
     ``store_retry_s``: how long an outcome write is retried (``Recorder``); ``store_report``: the shared
-    buffer of this worker's ``StoreReport``."""
+    buffer of this worker's ``StoreReport``; ``heartbeat_s``: how often a PostgreSQL store hears that
+    the running jobs are alive."""
     import torch
 
     from nemf_core.model.checkpoint import load_checkpoint
@@ -388,10 +398,11 @@ def worker_main(
                 stop.wait(IDLE_POLL_S)
                 continue
             more = store.claim_like(pid, job, batch_size - 1, batch_key) if batch_size > 1 else []
-            if more:
-                execute_batch(model, store, [job, *more], timeout_s, recorder=recorder)
-            else:
-                execute(model, store, job, timeout_s, recorder=recorder)
+            with _heartbeat(store, [job, *more], heartbeat_s):
+                if more:
+                    execute_batch(model, store, [job, *more], timeout_s, recorder=recorder)
+                else:
+                    execute(model, store, job, timeout_s, recorder=recorder)
         except StoreUnavailableError as exc:  # read-only, disk full, locked: keep serving
             recorder.failing(exc)
             log.warning("worker %d: job store unavailable: %s", pid, exc)
@@ -399,6 +410,16 @@ def worker_main(
         except Exception:
             log.exception("worker %d: unexpected error", pid)
             stop.wait(STORE_RETRY_EVERY_S)
+
+
+def _heartbeat(store, jobs: list[Job], every_s: float):
+    """PostgreSQL: heartbeats of the jobs while they run (else the sweeper fails them as lost,
+    ``service.jobs.queue_procrastinate``); SQLite: nothing."""
+    if not hasattr(store, "heartbeat"):
+        return contextlib.nullcontext()
+    from service.jobs.queue_procrastinate import Heartbeat
+
+    return Heartbeat(store, [job.id for job in jobs], every_s)
 
 
 def _open_store(database: str, stop) -> JobStore:

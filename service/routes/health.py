@@ -24,7 +24,7 @@ def live() -> dict:
 def ready(state: StateDep) -> dict:
     if state.skeleton is None:
         raise Problem(503, "Not ready", state.model_error or "the model is not loaded", slug="not-ready")
-    if state.pool is None or not state.pool.ready():
+    if state.settings.local_workers and (state.pool is None or not state.pool.ready()):
         detail = "workers are starting or being replaced"
         raise Problem(503, "Not ready", detail, slug="not-ready", headers={"Retry-After": "5"})
     failing = store_problem(state)
@@ -33,13 +33,13 @@ def ready(state: StateDep) -> dict:
         raise Problem(
             503, "Not ready", f"the job store is failing: {failing}", slug="store-unavailable", headers=retry
         )
-    return {"status": "ready", "workers": state.settings.workers}
+    return {"status": "ready", "workers": state.settings.workers if state.settings.local_workers else 0}
 
 
 def store_problem(state: ServiceState) -> str | None:
     """Why job outcomes cannot be recorded now (a worker's last write failed, or the server's probe write
     does), or None."""
-    reason = state.pool.store_problem()
+    reason = None if state.pool is None else state.pool.store_problem()
     if reason is not None:
         return reason
     try:

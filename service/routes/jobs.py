@@ -111,6 +111,8 @@ def cancel_job(job_id: str, state: StateDep) -> JobOut:
     job = state.store.request_cancel(job_id)
     if job is None:
         raise _unknown(job_id)
+    if state.queue is not None and job.status == JobStatus.RUNNING:  # and through Procrastinate's abort
+        state.queue.abort(job_id)
     return JobOut.of(job)
 
 

@@ -14,6 +14,7 @@ import json
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from nemf_core.io.keyframes import Keyframes
@@ -105,9 +106,11 @@ async def _submit(
     spec = job_spec(kind, inputs, options)
     body_hash = await state.parsing.run(_checked_hash, state, spec)  # not in the default thread pool
     # off the event loop too: a spec of up to the body limit, and SQLite may wait for its write lock
-    job, _ = await state.parsing.run(
+    job, created = await state.parsing.run(
         state.store.create, kind, spec, state.settings.queue_limit, key, body_hash
     )
+    if created and state.queue is not None:  # PostgreSQL: the Procrastinate job, right after the record
+        await run_in_threadpool(state.queue.try_defer, job.id)
     return JSONResponse(
         JobOut.of(job).model_dump(mode="json"), status_code=202, headers={"Location": f"/v1/jobs/{job.id}"}
     )

@@ -48,7 +48,8 @@ def test_db_upgrade_applies_the_migrations_once_and_says_the_versions(postgres_s
     assert again.exit_code == 0 and f"{migrations.latest()} -> {migrations.latest()}" in again.output
     assert "postgres@" not in first.output  # the store is named by host, port and database only
     with psycopg.connect(postgres_schema_url) as db:
-        assert db.execute("SELECT version FROM schema_version").fetchall() == [(1,)]
+        versions = db.execute("SELECT version FROM schema_version ORDER BY version").fetchall()
+        assert versions == [(v,) for v in range(1, migrations.latest() + 1)]
 
 
 def test_db_upgrade_on_sqlite_and_on_bad_settings(tmp_path):
@@ -63,7 +64,8 @@ def test_db_upgrade_on_sqlite_and_on_bad_settings(tmp_path):
 
 def test_servers_starting_together_apply_each_migration_once(postgres_schema_url):
     results = _together(4, lambda i: PostgresJobStore(postgres_schema_url, migrate=False).upgrade())
-    assert sorted(results) == [(0, 1)] + [(1, 1)] * 3
+    n = migrations.latest()
+    assert sorted(results) == [(0, n)] + [(n, n)] * 3
     assert PostgresJobStore(postgres_schema_url).schema_version() == migrations.latest()
 
 
