@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 
 from nemf_core.io import json_motion
+from nemf_core.io import keyframes as keyframes_io
 from nemf_core.model.checkpoint import load_checkpoint
 from nemf_core.motion.ops import resample
 from nemf_core.rig.stock import stock_skeleton
@@ -32,23 +33,11 @@ def main() -> None:
     length = CONTEXT + GAP + 1
     at_120 = resample(walk, 120.0).frames(0, length)
     on_rig = binding(model, cmu).from_model(at_120)
-    doc = json_motion.to_dict(on_rig)
     frames = [*range(CONTEXT), length - 1]
-    keys = {
-        "fps": 120,
-        "length": length,
-        "joints": doc["joints"],
-        "units": doc["units"],
-        "rotation_format": doc["rotation_format"],
-        "skeleton": doc["skeleton"],
-        "keyframes": [
-            {"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
-            for f in frames
-        ],
-    }
+    keys = keyframes_io.document_of(on_rig, frames)
     out = HERE / "keyframes_cmu_120fps.json"
     out.write_text(json.dumps(keys) + "\n", encoding="utf-8")
-    print(f"{out}: {len(frames)} keyframes on {len(doc['joints'])} joints, {length} frames at 120 fps")
+    print(f"{out}: {len(frames)} keyframes on {len(keys['joints'])} joints, {length} frames at 120 fps")
 
 
 if __name__ == "__main__":

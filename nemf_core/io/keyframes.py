@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from nemf_core.errors import MotionFormatError
+from nemf_core.io import json_motion
 from nemf_core.io.json_motion import (
     ROTATION_FORMATS,
     euler_options,
@@ -34,6 +35,7 @@ from nemf_core.io.json_motion import (
     skeleton_from_doc,
     text_option,
 )
+from nemf_core.motion.motion import Motion
 from nemf_core.motion.skeleton import Skeleton, unit_factor
 
 
@@ -147,6 +149,22 @@ def from_dict(
         if "root_position" not in kf and "rotations" not in kf:
             raise _err("needs root_position, rotations or both", where)
     return Keyframes(skeleton, fps, length, frames, rotations, rot_mask, roots, root_mask, units)
+
+
+def document_of(motion: Motion, frames: list[int], include_skeleton: bool = True) -> dict:
+    """A keyframe document of ``motion`` at ``frames`` (every joint and the root at each), in its units,
+    rotations as quaternions wxyz; with its ``skeleton`` block unless ``include_skeleton`` is False (then
+    it is on the model's skeleton). What a tool exporting keys from its own rig would write."""
+    doc = json_motion.to_dict(motion, include_skeleton=include_skeleton)
+    keys = {k: doc[k] for k in ("fps", "joints", "units", "rotation_format")}
+    if include_skeleton:
+        keys["skeleton"] = doc["skeleton"]
+    keys["length"] = motion.num_frames
+    keys["keyframes"] = [
+        {"frame": int(f), "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
+        for f in frames
+    ]
+    return keys
 
 
 def loads(text: str, skeleton: Skeleton | None = None, **limits) -> Keyframes:

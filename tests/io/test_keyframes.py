@@ -58,3 +58,17 @@ def test_many_unknown_joints_in_a_partial_keyframe_are_listed_briefly():
     err = error_of(doc(keyframes=[{"frame": 0, "rotations": rotations}]))
     assert err.field == "keyframes[0].rotations" and "and 4990 more" in err.reason
     assert len(str(err)) < 300
+
+
+def test_a_keyframe_document_of_a_motion_reads_back_on_its_own_rig():
+    from nemf_core.io import json_motion
+    from nemf_core.io.keyframes import document_of, from_dict
+    from tests.data.corpus import walker
+
+    motion = json_motion.from_dict(json_motion.to_dict(walker(12, seed=2)))  # 7 decimals, as written
+    doc = document_of(motion, [0, 5, 11])
+    kf = from_dict(doc)  # no skeleton given: the document's own block
+    assert kf.skeleton.names == motion.skeleton.names and kf.length == 12 and kf.fps == motion.fps
+    assert kf.frames.tolist() == [0, 5, 11] and kf.rotation_mask.all() and kf.root_mask.all()
+    np.testing.assert_allclose(kf.rotations, motion.rotations[[0, 5, 11]], atol=1e-6)
+    np.testing.assert_allclose(kf.root_positions, motion.root_positions[[0, 5, 11]], atol=1e-6)

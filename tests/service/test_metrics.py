@@ -28,6 +28,8 @@ def test_the_exposition_has_every_metric_after_one_job(client):
     assert 'nemf_http_requests_total{method="POST",route="/v1/sample",status="202"}' in text
     assert 'route="/v1/jobs/{job_id}"' in text  # templates, not concrete ids
     assert "nemf_workers_alive 1.0" in text and "nemf_queue_depth 0.0" in text
+    assert "nemf_jobs_running 0.0" in text
+    assert "nemf_workers_busy" not in text  # PostgreSQL only
 
 
 def test_metrics_need_the_api_key_when_one_is_set(client, api_key):

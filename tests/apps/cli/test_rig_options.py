@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from nemf_apps.cli import app
 from nemf_core.io import bvh, json_motion, load_motion
+from nemf_core.io import keyframes as keyframes_io
 from nemf_core.motion.axes import axis_change
 from nemf_core.motion.motion import Motion
 from nemf_core.rig.stock import stock_skeleton
@@ -225,19 +226,8 @@ def test_sample_on_a_target_rig_no_preset_fits_is_refused(checkpoint, cmu, tmp_p
 def test_inbetween_of_keyframes_with_a_skeleton_block_comes_back_on_it_with_the_keys_exact(
     checkpoint, cmu, tmp_path
 ):
-    doc = json_motion.to_dict(cmu)
     frames = [0, 20, 39]
-    keys = {
-        "fps": cmu.fps,
-        "length": cmu.num_frames,
-        "joints": doc["joints"],
-        "units": doc["units"],
-        "skeleton": doc["skeleton"],
-        "keyframes": [
-            {"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
-            for f in frames
-        ],
-    }
+    keys = keyframes_io.document_of(cmu, frames)
     src = tmp_path / "keys.json"
     src.write_text(json.dumps(keys))
     out = tmp_path / "out.json"

@@ -114,6 +114,12 @@ def test_a_job_through_a_replica_and_a_worker_gives_the_local_pools_result(clust
     assert stored.result is not None and _queue_rows(url, done["id"]) == 0  # Procrastinate's job: deleted
 
 
+def test_the_replicas_metrics_count_the_live_worker_from_the_database(cluster):
+    client, _, _ = cluster
+    text = client.get("/metrics").text
+    assert "nemf_workers_alive 1.0" in text and "nemf_workers_busy 0.0" in text, text
+
+
 def test_cancelling_a_running_job_stops_it_within_a_few_iterations(cluster):
     client, _, _ = cluster
     job = client.post("/v1/reconstruct", json=reconstruct_body(2000)).json()

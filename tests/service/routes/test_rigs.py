@@ -8,6 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from nemf_core.io import bvh, json_motion
+from nemf_core.io import keyframes as keyframes_io
 from nemf_core.model.checkpoint import load_checkpoint
 from nemf_core.motion.ops import resample
 from nemf_core.rig.stock import stock_skeleton
@@ -48,18 +49,7 @@ def cmu_120(model, walk):
 
 
 def _keyframes(motion, frames) -> dict:
-    doc = json_motion.to_dict(motion)
-    return {
-        "fps": motion.fps,
-        "length": motion.num_frames,
-        "joints": doc["joints"],
-        "units": doc["units"],
-        "skeleton": doc["skeleton"],
-        "keyframes": [
-            {"frame": f, "root_position": doc["root_positions"][f], "rotations": doc["rotations"][f]}
-            for f in frames
-        ],
-    }
+    return keyframes_io.document_of(motion, frames)
 
 
 def test_rigs_lists_the_presets(client):
