@@ -6,8 +6,16 @@ the tests, do not clash), exposed at ``GET /metrics`` behind the API key like ev
 | ``nemf_http_requests_total`` | counter | method, route (the path template; ``unmatched`` for 404s), status |
 | ``nemf_job_duration_seconds`` | histogram | kind, status (final); running time, jobs that started only |
 | ``nemf_queue_depth`` | gauge | queued jobs in the store |
+| ``nemf_jobs_running`` | gauge | running jobs in the store |
 | ``nemf_workers_alive`` | gauge | worker processes alive |
+| ``nemf_workers_busy`` | gauge | PostgreSQL only: live ``nemf worker`` processes running a job |
 | ``nemf_worker_restarts_total`` | counter | dead workers the supervisor replaced |
+
+The gauges are read at each scrape. On SQLite ``nemf_workers_alive`` counts this server's pool. On
+PostgreSQL every figure comes from the database, so that every API replica reports the same ones:
+``nemf_workers_alive`` and ``nemf_workers_busy`` count the ``nemf worker`` processes on any machine whose
+Procrastinate heartbeat (``procrastinate_workers.last_heartbeat``, every 10 s) is under
+``NEMF_WORKER_LOST_AFTER_S`` old (plus, for ``alive``, this server's own local pool, if it runs one).
 """
 
 from __future__ import annotations
@@ -47,7 +55,9 @@ class Metrics:
             registry=r,
         )
         self.queue_depth = Gauge("nemf_queue_depth", "Jobs queued, not yet running", registry=r)
+        self.jobs_running = Gauge("nemf_jobs_running", "Jobs running", registry=r)
         self.workers_alive = Gauge("nemf_workers_alive", "Worker processes alive", registry=r)
+        self.workers_busy: Gauge | None = None  # PostgreSQL only (bind)
         self.worker_restarts = Counter(
             "nemf_worker_restarts", "Dead workers replaced by the supervisor", registry=r
         )
@@ -55,7 +65,21 @@ class Metrics:
     def bind(self, state: ServiceState) -> None:
         """Read the gauges from the running service at each scrape."""
         self.queue_depth.set_function(lambda: state.store.count(JobStatus.QUEUED))
-        self.workers_alive.set_function(lambda: 0 if state.pool is None else state.pool.alive())
+        self.jobs_running.set_function(lambda: state.store.count(JobStatus.RUNNING))
+
+        def local() -> int:
+            return 0 if state.pool is None else state.pool.alive()
+
+        if not hasattr(state.store, "worker_counts"):  # SQLite: this server's pool
+            self.workers_alive.set_function(local)
+            return
+        fresh_s = state.settings.worker_lost_after_s
+        if self.workers_busy is None:
+            self.workers_busy = Gauge(
+                "nemf_workers_busy", "nemf worker processes running a job", registry=self.registry
+            )
+        self.workers_alive.set_function(lambda: state.store.worker_counts(fresh_s)[0] + local())
+        self.workers_busy.set_function(lambda: state.store.worker_counts(fresh_s)[1])
 
     def exposition(self) -> bytes:
         return generate_latest(self.registry)

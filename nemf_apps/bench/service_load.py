@@ -1,7 +1,8 @@
 """Load benchmark of the HTTP service (docs/benchmarks.md section 6, "Speed: service").
 
 ``benchmark_service`` starts ``nemf serve`` as a subprocess for each worker count (a fresh SQLite job
-store each time) and drives it from this process over loopback with ``concurrency`` closed-loop clients:
+store each time; with the ``postgres`` backend, an API replica and ``nemf worker`` processes on a fresh
+database of a throwaway PostgreSQL server, ``served_postgres``) and drives it from this process over loopback with ``concurrency`` closed-loop clients:
 each submits one job, follows it until it is final, then submits the next, for a bounded time or number
 of submissions. Job kinds follow a weighted mix of sampling (``POST /v1/sample``, count 1) and
 in-betweening (``POST /v1/inbetween`` on keyframes taken from a motion the server sampled).
@@ -40,7 +41,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
@@ -430,7 +431,7 @@ def free_port() -> int:
 def server_env(
     workers: int,
     queue_limit: int,
-    database: Path,
+    database: Path | str,
     port: int,
     checkpoint: Path | None = None,
     threads_per_worker: int | None = None,
@@ -503,6 +504,98 @@ def served(
                 _stop(proc)
 
 
+BACKENDS = ("sqlite", "postgres")
+WORKER_START_TIMEOUT_S = 120.0
+
+
+def parse_backends(text: str) -> list[str]:
+    """``"sqlite,postgres"`` -> ``["sqlite", "postgres"]``; ValueError for another name or none."""
+    names = list(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
+    bad = [n for n in names if n not in BACKENDS]
+    if bad or not names:
+        raise ValueError(f"--backend takes {' and/or '.join(BACKENDS)}, comma-separated; got {text!r}")
+    return names
+
+
+def _live_workers(url: str) -> int:
+    import psycopg
+
+    with psycopg.connect(url) as db:
+        (table,) = db.execute("SELECT to_regclass('procrastinate_workers')").fetchone()
+        return 0 if table is None else db.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]
+
+
+@contextmanager
+def served_postgres(
+    workers: int,
+    queue_limit: int,
+    pg,
+    checkpoint: Path | None = None,
+    threads_per_worker: int | None = None,
+    ready_timeout_s: float = READY_TIMEOUT_S,
+) -> Iterator[str]:
+    """The PostgreSQL deployment of ``served``: a fresh database on the server ``pg``
+    (``service.jobs.pg_local.LocalPostgres``), an API replica (``nemf serve --no-workers``, which applies
+    the migrations) and ``workers`` ``nemf worker`` processes (one job at once each); yields the replica's
+    base URL once it is ready and every worker has registered, stops them all on exit."""
+    url = pg.create_database(f"bench_{os.getpid()}_{time.monotonic_ns()}")
+    with tempfile.TemporaryDirectory(prefix="nemf-bench-service-") as tmp:
+        port, log_path = free_port(), Path(tmp) / "server.log"
+        env = server_env(workers, queue_limit, url, port, checkpoint, threads_per_worker)
+        del env["NEMF_WORKERS"]
+        procs: list[subprocess.Popen] = []
+        with ExitStack() as files:
+            try:
+                log = files.enter_context(open(log_path, "w"))
+                cmd = [sys.executable, "-m", "nemf_apps", "serve", "--no-workers"]
+                procs.append(subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT))
+                base_url = f"http://127.0.0.1:{port}"
+                _wait_ready(base_url, procs[0], log_path, ready_timeout_s)
+                worker_env = env | {"NEMF_WORKER_CONCURRENCY": "1"}
+                for i in range(workers):
+                    wlog = files.enter_context(open(Path(tmp) / f"worker{i}.log", "w"))
+                    cmd = [sys.executable, "-m", "nemf_apps", "worker"]
+                    procs.append(subprocess.Popen(cmd, env=worker_env, stdout=wlog, stderr=subprocess.STDOUT))
+                deadline = time.monotonic() + WORKER_START_TIMEOUT_S
+                while _live_workers(url) < workers:  # Procrastinate registers a worker once it runs
+                    dead = [i for i, p in enumerate(procs[1:]) if p.poll() is not None]
+                    if dead:
+                        tail = (Path(tmp) / f"worker{dead[0]}.log").read_text()[-2000:]
+                        raise RuntimeError(
+                            f"nemf worker exited with {procs[1 + dead[0]].returncode}:\n{tail}"
+                        )
+                    if time.monotonic() > deadline:
+                        raise RuntimeError(
+                            f"{workers} nemf worker(s) not registered after {WORKER_START_TIMEOUT_S:g} s"
+                        )
+                    time.sleep(0.2)
+                yield base_url
+            finally:
+                for proc in reversed(procs):  # the workers first (SIGINT: they drain), then the replica
+                    _stop(proc)
+
+
+@contextmanager
+def _backend_servers(backends: list[str]):
+    """A ``served``-like factory per backend: ``(workers, queue_limit, checkpoint, threads) -> context``;
+    with ``postgres``, one throwaway PostgreSQL server for the whole run."""
+    factories = {"sqlite": served}
+    pg = None
+    try:
+        if "postgres" in backends:
+            from service.jobs.pg_local import LocalPostgres, PostgresUnavailable
+
+            try:
+                pg = LocalPostgres(max_connections=300).start()
+            except PostgresUnavailable as exc:
+                raise RuntimeError(f"the postgres backend needs a local PostgreSQL: {exc}") from None
+            factories["postgres"] = lambda w, q, c, t: served_postgres(w, q, pg, c, t)
+        yield factories
+    finally:
+        if pg is not None:
+            pg.remove()
+
+
 # --- one in-betweening as a client sees it ---------------------------------------------------------
 
 
@@ -565,19 +658,25 @@ def benchmark_service(
     frames: int | None = None,
     threads_per_worker: int | None = None,
     progress: Callable[[str], None] | None = None,
+    backends: list[str] | tuple[str, ...] = ("sqlite",),
 ) -> list[dict]:
-    """For each worker count a fresh server, then one step per concurrency (``load`` with its
-    ``concurrency`` replaced). Returns the summary rows of every step (``StepResult.rows``), labelled
-    with ``workers``, ``queue_limit`` and the in-betweening job's ``iterations``, ``keyframes`` and ``frames``."""
+    """For each backend and worker count a fresh deployment (``sqlite``: ``nemf serve`` with its local pool;
+    ``postgres``: an API replica and ``nemf worker`` processes on a throwaway PostgreSQL, ``served_postgres``),
+    then one step per concurrency (``load`` with its ``concurrency`` replaced). Returns the summary rows of
+    every step (``StepResult.rows``), labelled with ``backend``, ``workers``, ``queue_limit`` and the
+    in-betweening job's ``iterations``, ``keyframes`` and ``frames``."""
     rows = []
-    for w in workers:
-        with served(w, queue_limit, checkpoint, threads_per_worker) as base_url:
-            bodies = prepare_bodies(base_url, w, keyframes, frames, load.iterations)
-            for c in concurrencies:
-                if progress is not None:
-                    progress(f"{w} worker(s), {c} client(s)...")
-                for cfg in variants(replace(load, concurrency=c)):
-                    rows += _step_rows(base_url, bodies, cfg, w, queue_limit, threads_per_worker)
+    with _backend_servers(list(backends)) as factories:
+        for backend in backends:
+            for w in workers:
+                with factories[backend](w, queue_limit, checkpoint, threads_per_worker) as base_url:
+                    bodies = prepare_bodies(base_url, w, keyframes, frames, load.iterations)
+                    for c in concurrencies:
+                        if progress is not None:
+                            progress(f"{backend}: {w} worker(s), {c} client(s)...")
+                        for cfg in variants(replace(load, concurrency=c)):
+                            step = _step_rows(base_url, bodies, cfg, w, queue_limit, threads_per_worker)
+                            rows += [{"backend": backend} | r for r in step]
     return rows
 
 

@@ -1,5 +1,8 @@
 """``nemf bench service``: load benchmark of the HTTP service (``nemf_apps.bench.service_load``).
 
+With ``--backend sqlite,postgres`` it runs everything once per backend and prints each backend's tables,
+then a table of both backends' jobs per minute and latency percentiles side by side.
+
 It prints one markdown table per worker count (a row per job kind and one for all kinds, per
 concurrency), then how throughput grows from the first to the last worker count, when the queue first
 filled, and whether every accepted job completed. With ``--hostile`` those come from the steps without
@@ -108,6 +111,24 @@ def scaling_table(rows: list[dict], workers: list[int]) -> list[str]:
     return lines
 
 
+def backend_table(rows: list[dict], backends: list[str]) -> list[str]:
+    """Markdown lines: per worker count and clients (the ``all`` rows without hostile clients), each
+    backend's jobs per minute and latency percentiles side by side."""
+    calm = [r for r in rows if r["kind"] == "all" and r.get("hostile", "none") == "none"]
+    by = {(r["backend"], r["workers"], r["clients"]): r for r in calm}
+    stats = (("jobs/min", "jobs_per_min", "{:.1f}"), ("p50 (s)", "p50_s", "{:.2f}"),
+             ("p95 (s)", "p95_s", "{:.2f}"), ("p99 (s)", "p99_s", "{:.2f}"))  # fmt: skip
+    head = ["workers", "clients"] + [f"{b} {h}" for b in backends for h, _, _ in stats]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for w, c in dict.fromkeys((r["workers"], r["clients"]) for r in calm):
+        cells = [str(w), str(c)]
+        for b in backends:
+            row = by.get((b, w, c), {})
+            cells += [_cell(row, key, fmt) for _, key, fmt in stats]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def findings(rows: list[dict], workers: list[int]) -> list[str]:
     """When the queue first filled (the fewest clients with a 429) and the job accounting, in words."""
     totals = [r for r in rows if r["kind"] == "all"]
@@ -193,6 +214,14 @@ def service(
     workers: Annotated[
         str, typer.Option(help="comma-separated worker counts, one fresh server each")
     ] = "1,2",
+    backend: Annotated[
+        str,
+        typer.Option(
+            help="comma-separated job backends, side by side: sqlite (nemf serve and its local pool) and/or "
+            "postgres (an API replica and `nemf worker`s on a throwaway PostgreSQL started from the "
+            "initdb/pg_ctl on PATH)"
+        ),
+    ] = "sqlite",
     concurrency: Annotated[
         str, typer.Option(help="comma-separated numbers of concurrent clients, one step each")
     ] = "1,2,4,8",
@@ -261,7 +290,7 @@ def service(
     """Load benchmark: a `nemf serve` per worker count, driven over loopback by closed-loop clients
     submitting sampling and in-betweening jobs at each concurrency (docs/benchmarks.md section 6)."""
     from nemf_apps.bench.hostile import parse_hostile
-    from nemf_apps.bench.service_load import LoadConfig, benchmark_service, parse_mix
+    from nemf_apps.bench.service_load import LoadConfig, benchmark_service, parse_backends, parse_mix
 
     if client_latency is not None:
         from nemf_apps.bench.service_load import client_latency as measure
@@ -292,6 +321,7 @@ def service(
 
     with user_errors():
         worker_counts, clients = _ints(workers, "--workers"), _ints(concurrency, "--concurrency")
+        backends = parse_backends(backend)
         if duration is None and requests is None:
             duration = DEFAULT_DURATION_S
         hostile_mix = None if hostile is None else parse_hostile(hostile)
@@ -313,6 +343,7 @@ def service(
             frames,
             threads_per_worker,
             progress=lambda msg: typer.echo(msg, err=True),
+            backends=backends,
         )
     except RuntimeError as exc:  # the server did not start, or a warm-up job failed
         typer.echo(f"error: {exc}", err=True)
@@ -322,4 +353,12 @@ def service(
     if as_json:
         typer.echo(json.dumps(rows))
         return
-    _print_tables(rows, worker_counts, duration, requests, mix)
+    if len(backends) == 1:
+        _print_tables(rows, worker_counts, duration, requests, mix)
+        return
+    for name in backends:
+        typer.echo(f"\n## backend {name}")
+        _print_tables([r for r in rows if r["backend"] == name], worker_counts, duration, requests, mix)
+    typer.echo(f"\nbackends side by side (all kinds): {', '.join(backends)}")
+    for line in backend_table(rows, backends):
+        typer.echo(line)

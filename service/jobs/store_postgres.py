@@ -423,6 +423,21 @@ class PostgresJobStore(BaseJobStore):
             ).fetchall()
         return [r["id"] for r in rows]
 
+    def worker_counts(self, fresh_s: float) -> tuple[int, int]:
+        """``(alive, busy)``: the Procrastinate workers (``nemf worker`` processes, on any machine) whose
+        heartbeat in ``procrastinate_workers`` is under ``fresh_s`` seconds old (the database's clock), and
+        those of them running a job now. ``(0, 0)`` before Procrastinate's schema is applied."""
+        with self._connect() as db:
+            if db.execute("SELECT to_regclass('procrastinate_workers') AS t").fetchone()["t"] is None:
+                return 0, 0
+            row = db.execute(
+                "SELECT COUNT(*) AS alive, COUNT(*) FILTER (WHERE EXISTS (SELECT 1 FROM procrastinate_jobs j"
+                " WHERE j.worker_id = w.id AND j.status = 'doing')) AS busy FROM procrastinate_workers w"
+                " WHERE w.last_heartbeat > clock_timestamp() - make_interval(secs => %s)",
+                (fresh_s,),
+            ).fetchone()
+        return row["alive"], row["busy"]
+
     def check_writable(self) -> None:
         """Write one tiny row (the ``probe`` table's only one): raises StoreUnavailableError while the store
         takes no write (server down, read-only, disk full)."""
