@@ -413,11 +413,20 @@ class PostgresJobStore(BaseJobStore):
         return None if row is None else row["queue_job_id"]
 
     def undeferred(self, older_than_s: float, limit: int = 100) -> list[str]:
-        """Queued jobs without a Procrastinate job, created over ``older_than_s`` seconds ago (their
-        deferral failed, or they were queued again), oldest first."""
+        """Queued jobs without a live Procrastinate job, created over ``older_than_s`` seconds ago, oldest
+        first: their deferral failed, they were queued again, or the Procrastinate job that should have run
+        them ended without taking them (the database failed between Procrastinate handing it to a worker
+        and the worker's claim, so it failed and was deleted while the job stayed queued)."""
         with self._connect() as db:
+            queue = db.execute("SELECT to_regclass('procrastinate_jobs') AS t").fetchone()["t"] is not None
+            alive = (
+                " OR NOT EXISTS (SELECT 1 FROM procrastinate_jobs q WHERE q.id = jobs.queue_job_id"
+                " AND q.status IN ('todo', 'doing'))"
+                if queue
+                else ""
+            )
             rows = db.execute(
-                "SELECT id FROM jobs WHERE status = %s AND queue_job_id IS NULL"
+                f"SELECT id FROM jobs WHERE status = %s AND (queue_job_id IS NULL{alive})"
                 f" AND created_at < {DB_NOW} - %s ORDER BY created_at, seq LIMIT %s",
                 (QUEUED, older_than_s, limit),
             ).fetchall()

@@ -176,6 +176,27 @@ def test_a_job_deferred_twice_runs_once_and_an_undeferred_one_is_deferred_by_the
         queue.close()
 
 
+def test_a_queued_job_whose_procrastinate_job_ended_without_it_is_deferred_again(cluster):
+    """The database failing between Procrastinate handing a job to a worker and the worker's claim ends
+    the Procrastinate job (failed, deleted) while ours stays queued: the sweeper defers it again."""
+    client, url, _ = cluster
+    posted = client.post("/v1/reconstruct", json=reconstruct_body(2)).json()
+    assert wait_for(client, posted["id"], timeout=60)["status"] == "succeeded"
+    store = PostgresJobStore(url, migrate=False)
+    job, _ = store.create("reconstruct", store.get(posted["id"]).spec, 32)  # queued, not deferred
+    queue = QueueClient(store)
+    try:
+        with psycopg.connect(url, autocommit=True) as db:  # as the lost claim leaves it
+            db.execute(
+                "UPDATE jobs SET queue_job_id = 987654, created_at = created_at - 60 WHERE id = %s", (job.id,)
+            )
+        lost, deferred = Sweeper(store, queue, LOST_AFTER_S).sweep()
+        assert deferred == [job.id] and lost == []
+        assert wait_for(client, job.id, timeout=60)["status"] == "succeeded"
+    finally:
+        queue.close()
+
+
 def _queue_rows(url: str, job_id: str) -> int:
     """Procrastinate jobs (todo or doing: the workers delete finished ones) of job ``job_id``."""
     with psycopg.connect(url) as db:
