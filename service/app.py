@@ -18,7 +18,6 @@ from fastapi.middleware.cors import CORSMiddleware
 from nemf_core.errors import CheckpointError
 from nemf_core.model.checkpoint import DEFAULT_CHECKPOINT, read_metadata
 from nemf_core.motion.skeleton import Skeleton
-from nemf_core.tasks.common import model_adapter
 from service import metrics as metrics_routes
 from service.docs import install_docs
 from service.jobs.monitor import JobMonitor
@@ -53,7 +52,6 @@ def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceSta
     try:
         state.metadata = read_metadata(settings.checkpoint or DEFAULT_CHECKPOINT)
         state.skeleton = Skeleton.from_dict(state.metadata["skeleton"])
-        state.adapter = model_adapter(state.metadata)
     except (CheckpointError, KeyError, ValueError) as exc:
         state.model_error = f"cannot read the checkpoint: {exc}"
         return state

@@ -33,7 +33,6 @@ class ServiceState:
     metadata: dict | None = None
     skeleton: Skeleton | None = None
     model_error: str | None = None
-    adapter: str | None = None  # the training data's adapter, to accept motions on its raw skeleton
     parsing: BodyParsing = field(default_factory=BodyParsing)  # where task bodies are parsed
 
     def clip_length(self) -> int:

@@ -7,15 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from nemf_core.adapters import ADAPTERS, get_adapter
 from nemf_core.errors import TaskInputError
 from nemf_core.features.representation import compute_features
-from nemf_core.model.checkpoint import NeMFModel, check_skeleton
+from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import face_forward, resample
-from nemf_core.motion.skeleton import Skeleton
 from nemf_core.rotations import matrix_to_quat, quat_multiply, quat_to_matrix
-from nemf_core.tasks.lengths import check_motion_lengths
 
 
 @dataclass
@@ -32,41 +29,12 @@ class Canonical:
     units: str
 
 
-def onto_skeleton(motion: Motion, skeleton: Skeleton, adapter: str | None = None) -> Motion:
-    """The motion on ``skeleton``: as is, or through the named dataset adapter (which, for the Bandai
-    data, drops ``joint_Root``). Raises SkeletonMismatchError otherwise."""
-    if motion.skeleton.names != skeleton.names and adapter in ADAPTERS:
-        try:
-            prepared = get_adapter(adapter).prepare(motion)
-        except ValueError:
-            prepared = motion
-        if prepared.skeleton.names == skeleton.names:
-            return prepared
-    check_skeleton(skeleton, motion.skeleton)
-    return motion
-
-
-def model_adapter(metadata: dict) -> str | None:
-    """The dataset adapter a checkpoint's training data used (None if unknown)."""
-    return metadata.get("data", {}).get("adapter")
-
-
-def to_model_skeleton(model: NeMFModel, motion: Motion) -> Motion:
-    """The motion on the model's skeleton, through its training data's adapter where needed."""
-    return onto_skeleton(motion, model.skeleton, model_adapter(model.metadata))
-
-
 def model_motion(model: NeMFModel, motion: Motion) -> Motion:
-    """The motion as a model task takes it: on the model's skeleton, in metres, checked. Refuses motions
-    that animate bone lengths (TaskInputError) or whose lengths cannot be right for their units
-    (UnitsError, see ``tasks.lengths``)."""
-    on_model = to_model_skeleton(model, motion)
-    if on_model.joint_translations is not None:
-        raise TaskInputError(
-            "the motion animates bone lengths (non-root position channels); NeMF needs rigid bones"
-        )
-    check_motion_lengths(on_model, declared=motion.skeleton.units)
-    return on_model.to_units("m")
+    """A motion on the model's skeleton in metres, as ``tasks.rigs.motion_on_model`` gives it (which maps
+    any rig onto the model's and checks lengths and rigid bones); SkeletonMismatchError for another
+    skeleton."""
+    model.check_skeleton(motion.skeleton)
+    return motion.to_units("m")
 
 
 def canonicalize(model: NeMFModel, motion: Motion) -> Canonical:
