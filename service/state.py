@@ -12,7 +12,7 @@ from fastapi import Depends, Header, Request
 from nemf_core.motion.skeleton import Skeleton
 from service.body import BodyParsing
 from service.jobs.pool import WorkerPool
-from service.jobs.store import JobStore
+from service.jobs.store import BaseJobStore
 from service.problems import Problem
 from service.settings import Settings
 
@@ -26,7 +26,7 @@ class ServiceState:
     be read (``model_error`` says why); the service then answers but is not ready."""
 
     settings: Settings
-    store: JobStore
+    store: BaseJobStore
     pool: WorkerPool | None = None
     queue: QueueClient | None = None  # PostgreSQL: Procrastinate (service.jobs.queue_procrastinate)
     sweeper: Sweeper | None = None  # PostgreSQL: fails lost jobs, defers undeferred ones

@@ -14,7 +14,7 @@ import threading
 import time
 
 from service.jobs.status import FINAL, JobStatus
-from service.jobs.store import JobStore, JobTimes, StoreUnavailableError
+from service.jobs.store import BaseJobStore, JobTimes, StoreUnavailableError
 from service.metrics import Metrics
 
 POLL_S = 0.5
@@ -24,7 +24,7 @@ log = logging.getLogger("service.jobs")
 
 
 class JobMonitor:
-    def __init__(self, store: JobStore, metrics: Metrics, poll_s: float = POLL_S):
+    def __init__(self, store: BaseJobStore, metrics: Metrics, poll_s: float = POLL_S):
         self.store, self.metrics, self.poll_s = store, metrics, poll_s
         self._seen: dict[tuple[str, str], float] = {}  # (job id, status) -> when that change happened
         self._since = time.time() - LOOKBACK_S

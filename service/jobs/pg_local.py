@@ -1,5 +1,6 @@
-"""A throwaway PostgreSQL server from the binaries on PATH (``initdb``, ``pg_ctl``): a cluster in a
-temporary folder, on a free port of 127.0.0.1, trust auth, without fsync. The job tests' ``postgres_url``
+"""A throwaway PostgreSQL server from the installed binaries (``initdb``, ``pg_ctl``: on PATH, or where
+Debian's packages put them): a cluster in a temporary folder, on a free port of 127.0.0.1, trust auth,
+without fsync. The job tests' ``postgres_url``
 fixture and ``nemf bench service --backend postgres`` start one each; not for production.
 
 The binaries refuse to run as root: as root they run as the ``postgres`` user (``runuser``).
@@ -27,10 +28,11 @@ class LocalPostgres:
     deletes its folder (also as a context manager)."""
 
     def __init__(self, max_connections: int = 200):
-        missing = [b for b in ("initdb", "pg_ctl") if shutil.which(b) is None]
-        if missing:
+        self.bin = binaries_folder()
+        if self.bin is None:
             raise PostgresUnavailable(
-                f"PostgreSQL binaries not on PATH: {', '.join(missing)} (apt install postgresql)"
+                "no PostgreSQL binaries (initdb, pg_ctl) on PATH or in /usr/lib/postgresql/*/bin"
+                " (apt install postgresql)"
             )
         try:
             import psycopg  # noqa: F401
@@ -51,12 +53,14 @@ class LocalPostgres:
             self.as_user = ["runuser", "-u", "postgres", "--"]
         self.data, self.port = self.dir / "data", free_port()
 
-    def _run(self, *args: str) -> None:
-        done = subprocess.run([*self.as_user, *args], capture_output=True, text=True, timeout=120)
+    def _run(self, program: str, *args: str) -> None:
+        """Run ``program`` (``initdb``, ``pg_ctl``) of the server's binaries with ``args``."""
+        command = [*self.as_user, str(self.bin / program), *args]
+        done = subprocess.run(command, capture_output=True, text=True, timeout=120)
         if done.returncode != 0:
             log = self.dir / "log"
             tail = log.read_text()[-2000:] if log.exists() else ""
-            raise RuntimeError(f"{args[0]} failed: {done.stdout}{done.stderr}{tail}")
+            raise RuntimeError(f"{program} failed: {done.stdout}{done.stderr}{tail}")
 
     def start(self) -> LocalPostgres:
         """Create the cluster (the first time) and start the server; returns once it takes connections."""
@@ -97,6 +101,20 @@ class LocalPostgres:
 
     def __exit__(self, *exc) -> None:
         self.remove()
+
+
+def binaries_folder() -> Path | None:
+    """The folder of ``initdb`` and ``pg_ctl``: the one on PATH, else the newest version that Debian's
+    packages put in ``/usr/lib/postgresql/N/bin`` (not on PATH there); None if neither has both."""
+    on_path = [shutil.which(b) for b in ("initdb", "pg_ctl")]
+    if all(on_path) and Path(on_path[0]).parent == Path(on_path[1]).parent:
+        return Path(on_path[0]).parent
+    versions = sorted(
+        (p for p in Path("/usr/lib/postgresql").glob("*/bin") if p.parent.name.isdigit()),
+        key=lambda p: int(p.parent.name),
+    )
+    found = [p for p in versions if (p / "initdb").exists() and (p / "pg_ctl").exists()]
+    return found[-1] if found else None
 
 
 def free_port() -> int:

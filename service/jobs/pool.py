@@ -22,7 +22,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from service.jobs.store import JobStore, StoreUnavailableError
+from service.jobs.store import BaseJobStore, StoreUnavailableError
 from service.jobs.worker import StoreReport, worker_main
 from service.logs import json_logging
 from service.settings import Settings
@@ -45,7 +45,7 @@ class _Slot:
 class WorkerPool:
     """``settings.workers`` processes running jobs from ``store``."""
 
-    def __init__(self, settings: Settings, store: JobStore, restarts=None):
+    def __init__(self, settings: Settings, store: BaseJobStore, restarts=None):
         """``restarts``: a Prometheus counter (or anything with ``inc()``) counting replaced workers."""
         self.settings, self.store, self._restarts = settings, store, restarts
         self._ctx = multiprocessing.get_context("spawn")

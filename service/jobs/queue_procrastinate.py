@@ -132,6 +132,17 @@ class QueueClient:
         except procrastinate.exceptions.ConnectorException as exc:  # finished meanwhile, or the database
             log.info("Procrastinate job %s not deleted: %s", queue_job_id, exc)
 
+    def discard(self, queue_job_ids: list[int]) -> int:
+        """Delete Procrastinate jobs that no worker has fetched (``todo``); returns how many went (one a
+        worker fetched meanwhile stays: it finds its job taken and ends)."""
+        gone = 0
+        for queue_job_id in queue_job_ids:
+            try:
+                gone += self.app.job_manager.cancel_job_by_id(queue_job_id, delete_job=True)
+            except procrastinate.exceptions.ConnectorException as exc:
+                log.info("Procrastinate job %s not deleted: %s", queue_job_id, exc)
+        return gone
+
     def abort(self, job_id: str) -> bool:
         """Request the abort of the Procrastinate job running ``job_id`` (best effort: the store's cancel
         flag stops it as well); True if one was asked."""
@@ -146,8 +157,9 @@ class QueueClient:
 
 
 class Sweeper:
-    """A thread failing lost jobs (heartbeat older than ``lost_after_s``) and deferring queued jobs that have
-    no Procrastinate job, every ``every_s`` seconds."""
+    """A thread failing lost jobs (heartbeat older than ``lost_after_s``), deferring queued jobs that have
+    no Procrastinate job and deleting the waiting Procrastinate jobs of jobs taken otherwise (a local pool,
+    a cancel), every ``every_s`` seconds."""
 
     def __init__(
         self,
@@ -182,6 +194,7 @@ class Sweeper:
         deferred = self.store.undeferred(self.every_s)
         for job_id in deferred:
             self.queue.try_defer(job_id)
+        self.queue.discard(self.store.taken_queue_jobs())
         return [job_id for job_id, _ in lost], deferred
 
     def _run(self) -> None:

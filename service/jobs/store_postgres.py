@@ -34,6 +34,7 @@ import json
 import math
 import os
 import select
+import socket
 import threading
 import time
 import uuid
@@ -64,6 +65,8 @@ CREATE_LOCK = 0x6E656D66_0000_0002  # pg_advisory_xact_lock key ("nemf", 2) held
 CONNECT_TIMEOUT_S = 10
 POOL_SIZE = 2  # idle connections a store keeps
 DB_NOW = "extract(epoch FROM clock_timestamp())"  # the database's clock: one for every machine's heartbeats
+HOST = socket.gethostname()
+"""This machine, in ``jobs.worker_host`` beside ``worker_pid``: a pid names a worker only on its host."""
 PING_AFTER_S = 2.0  # a kept connection idle longer is checked before it is used again
 STORAGE_ERRORS = (psycopg.OperationalError, psycopg.InternalError, psycopg.InterfaceError)
 """What a failing server raises: connection lost or refused, admin shutdown, disk full, too many
@@ -211,10 +214,11 @@ class PostgresJobStore(BaseJobStore):
         Jobs other workers are taking at this moment are skipped, not waited for."""
         with self._connect() as db:
             row = db.execute(
-                f"UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, heartbeat_at = {DB_NOW} WHERE id = ("
+                "UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, worker_host = %s,"
+                f" heartbeat_at = {DB_NOW} WHERE id = ("
                 " SELECT id FROM jobs WHERE status = %s ORDER BY created_at, seq LIMIT 1 FOR UPDATE SKIP LOCKED"
                 ") RETURNING *",
-                (RUNNING, time.time(), worker_pid, QUEUED),
+                (RUNNING, time.time(), worker_pid, HOST, QUEUED),
             ).fetchone()
         return None if row is None else Job.from_row(row)
 
@@ -235,9 +239,17 @@ class PostgresJobStore(BaseJobStore):
             if not ids:
                 return []
             taken = db.execute(
-                f"UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, heartbeat_at = {DB_NOW}"
+                "UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, worker_host = %s,"
+                f" heartbeat_at = {DB_NOW}"
                 " WHERE id = ANY(%s) AND status = %s RETURNING *",
-                (RUNNING, job.started_at or time.time(), worker_pid, ids, QUEUED),  # they start with ``job``
+                (
+                    RUNNING,
+                    job.started_at or time.time(),
+                    worker_pid,
+                    HOST,
+                    ids,
+                    QUEUED,
+                ),  # they start with ``job``
             ).fetchall()
         return [Job.from_row(r) for r in sorted(taken, key=lambda r: (r["created_at"], r["seq"]))]
 
@@ -320,10 +332,11 @@ class PostgresJobStore(BaseJobStore):
         return [JobTimes(**r) for r in rows]
 
     def fail_running(self, reason: str, worker_pid: int | None = None) -> int:
-        """Fail the running jobs (all of them, or those held by ``worker_pid``); returns how many."""
+        """Fail the running jobs (all of them, or those held by ``worker_pid`` of this host); returns how
+        many."""
         where, args = "status = %s", (RUNNING,)
         if worker_pid is not None:
-            where, args = "status = %s AND worker_pid = %s", (RUNNING, worker_pid)
+            where, args = "status = %s AND worker_pid = %s AND worker_host = %s", (RUNNING, worker_pid, HOST)
         with self._connect() as db:
             sql = f"UPDATE jobs SET status = %s, error = %s, finished_at = %s WHERE {where}"
             return db.execute(
@@ -331,19 +344,19 @@ class PostgresJobStore(BaseJobStore):
             ).rowcount
 
     def requeue_running(self, worker_pid: int) -> int:
-        """Put the jobs held by ``worker_pid`` back in the queue (progress cleared) after the server
+        """Put the jobs held by ``worker_pid`` of this host back in the queue (progress cleared) after the server
         interrupted them; those with a pending cancel request become ``cancelled``. Returns how many."""
         with self._transaction() as db:
             cancelled = db.execute(
                 "UPDATE jobs SET status = %s, finished_at = %s"
-                " WHERE status = %s AND worker_pid = %s AND cancel_requested",
-                (JobStatus.CANCELLED.value, time.time(), RUNNING, worker_pid),
+                " WHERE status = %s AND worker_pid = %s AND worker_host = %s AND cancel_requested",
+                (JobStatus.CANCELLED.value, time.time(), RUNNING, worker_pid, HOST),
             ).rowcount
             requeued = db.execute(
-                "UPDATE jobs SET status = %s, started_at = NULL, worker_pid = NULL, iteration = NULL,"
-                " total = NULL, loss = NULL, heartbeat_at = NULL, queue_job_id = NULL"
-                " WHERE status = %s AND worker_pid = %s",
-                (QUEUED, RUNNING, worker_pid),
+                "UPDATE jobs SET status = %s, started_at = NULL, worker_pid = NULL, worker_host = NULL,"
+                " iteration = NULL, total = NULL, loss = NULL, heartbeat_at = NULL, queue_job_id = NULL"
+                " WHERE status = %s AND worker_pid = %s AND worker_host = %s",
+                (QUEUED, RUNNING, worker_pid, HOST),
             ).rowcount
         return cancelled + requeued
 
@@ -355,9 +368,10 @@ class PostgresJobStore(BaseJobStore):
         now), else None: another worker took it, or it was cancelled."""
         with self._connect() as db:
             row = db.execute(
-                f"UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, heartbeat_at = {DB_NOW}"
+                "UPDATE jobs SET status = %s, started_at = %s, worker_pid = %s, worker_host = %s,"
+                f" heartbeat_at = {DB_NOW}"
                 " WHERE id = %s AND status = %s RETURNING *",
-                (RUNNING, time.time(), worker_pid, job_id, QUEUED),
+                (RUNNING, time.time(), worker_pid, HOST, job_id, QUEUED),
             ).fetchone()
         return None if row is None else Job.from_row(row)
 
@@ -391,8 +405,8 @@ class PostgresJobStore(BaseJobStore):
                 " status = CASE WHEN cancel_requested THEN %(cancelled)s ELSE %(queued)s END,"
                 " finished_at = CASE WHEN cancel_requested THEN %(now)s END,"
                 " started_at = CASE WHEN cancel_requested THEN started_at END,"
-                " worker_pid = NULL, iteration = NULL, total = NULL, loss = NULL, heartbeat_at = NULL,"
-                " queue_job_id = NULL WHERE id = %(id)s AND status = %(running)s",
+                " worker_pid = NULL, worker_host = NULL, iteration = NULL, total = NULL, loss = NULL,"
+                " heartbeat_at = NULL, queue_job_id = NULL WHERE id = %(id)s AND status = %(running)s",
                 {
                     "cancelled": JobStatus.CANCELLED.value,
                     "queued": QUEUED,
@@ -429,6 +443,20 @@ class PostgresJobStore(BaseJobStore):
                 f"SELECT id FROM jobs WHERE status = %s AND (queue_job_id IS NULL{alive})"
                 f" AND created_at < {DB_NOW} - %s ORDER BY created_at, seq LIMIT %s",
                 (QUEUED, older_than_s, limit),
+            ).fetchall()
+        return [r["id"] for r in rows]
+
+    def taken_queue_jobs(self, limit: int = 100) -> list[int]:
+        """Procrastinate jobs still waiting (``todo``) for a job that is no longer queued: a server's local
+        pool took it, or it was cancelled while queued. No worker needs them (one would find the job taken);
+        the sweeper deletes them so the queue does not grow. Empty before Procrastinate's schema."""
+        with self._connect() as db:
+            if db.execute("SELECT to_regclass('procrastinate_jobs') AS t").fetchone()["t"] is None:
+                return []
+            rows = db.execute(
+                "SELECT p.id FROM jobs j JOIN procrastinate_jobs p ON p.id = j.queue_job_id"
+                " WHERE j.status <> %s AND p.status = 'todo' ORDER BY p.id LIMIT %s",
+                (QUEUED, limit),
             ).fetchall()
         return [r["id"] for r in rows]
 

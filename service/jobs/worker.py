@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from service.errors import job_error
 from service.jobs.spec import batch_key
 from service.jobs.status import JobStatus
-from service.jobs.store import DEFAULT_STORE_RETRY_S, Job, JobStore, StoreUnavailableError
+from service.jobs.store import DEFAULT_STORE_RETRY_S, BaseJobStore, Job, StoreUnavailableError
 from service.jobs.stores import open_store
 
 PROGRESS_EVERY = 5
@@ -55,7 +55,7 @@ def parent_alive() -> bool:
 class ProgressWriter:
     """The ``callback(iteration, total, loss)`` of a job, writing to the store every few iterations."""
 
-    def __init__(self, store: JobStore, job_id: str, every: int = PROGRESS_EVERY):
+    def __init__(self, store: BaseJobStore, job_id: str, every: int = PROGRESS_EVERY):
         self.store, self.job_id, self.every = store, job_id, every
 
     def __call__(self, iteration: int, total: int, loss: float) -> None:
@@ -72,7 +72,7 @@ class StopCheck:
 
     def __init__(
         self,
-        store: JobStore,
+        store: BaseJobStore,
         job_id: str,
         timeout_s: float,
         poll_s: float = CANCEL_POLL_S,
@@ -103,7 +103,7 @@ class StopCheck:
 
 def execute(
     model,
-    store: JobStore,
+    store: BaseJobStore,
     job: Job,
     timeout_s: float,
     server_alive: Callable[[], bool] = parent_alive,
@@ -132,7 +132,7 @@ def execute(
 
 def execute_batch(
     model,
-    store: JobStore,
+    store: BaseJobStore,
     jobs: list[Job],
     timeout_s: float,
     server_alive: Callable[[], bool] = parent_alive,
@@ -206,7 +206,7 @@ class Outcome:
     result: dict | None = None
     error: dict | None = None
 
-    def write(self, store: JobStore, job_id: str) -> None:
+    def write(self, store: BaseJobStore, job_id: str) -> None:
         """Record it; StoreUnavailableError while the store takes no write."""
         if self.status is JobStatus.SUCCEEDED:
             _succeed(store, job_id, self.result)
@@ -233,7 +233,7 @@ def _timed_out(timeout_s: float) -> Outcome:
     return Outcome(JobStatus.FAILED, error=error)
 
 
-def _succeed(store: JobStore, job_id: str, result: dict) -> None:
+def _succeed(store: BaseJobStore, job_id: str, result: dict) -> None:
     try:
         store.succeed(job_id, result)
     except ValueError as exc:  # a result with NaN or Infinity is not JSON
@@ -290,7 +290,7 @@ class Recorder:
 
     def __init__(
         self,
-        store: JobStore,
+        store: BaseJobStore,
         retry_s: float = DEFAULT_STORE_RETRY_S,
         server_alive: Callable[[], bool] = parent_alive,
         report: StoreReport | None = None,
@@ -422,7 +422,7 @@ def _heartbeat(store, jobs: list[Job], every_s: float):
     return Heartbeat(store, [job.id for job in jobs], every_s)
 
 
-def _open_store(database: str, stop) -> JobStore:
+def _open_store(database: str, stop) -> BaseJobStore:
     """The job store, retried while it cannot be opened (a replacement worker during a storage fault)."""
     while True:
         try:

@@ -16,10 +16,8 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 @pytest.fixture(scope="module")
-def bundled_client(tmp_path_factory):
-    settings = Settings(
-        database=tmp_path_factory.mktemp("bundled") / "jobs.sqlite3", workers=1, threads_per_worker=1
-    )
+def bundled_client(new_database):
+    settings = Settings(database=new_database("bundled"), workers=1, threads_per_worker=1)
     with TestClient(create_app(settings)) as c:
         wait_ready(c)
         yield c

@@ -123,7 +123,8 @@ def test_every_example_is_in_the_openapi_and_valid_for_its_schema(client):
 
 @pytest.fixture(scope="module")
 def bundled_client(tmp_path_factory):
-    """An app on the bundled model: the examples are motions on its skeleton."""
+    """An app on the bundled model: the examples are motions on its skeleton (SQLite: the documentation
+    does not depend on the backend)."""
     db = tmp_path_factory.mktemp("docs") / "jobs.sqlite3"
     with TestClient(create_app(Settings(database=db, workers=1, threads_per_worker=1))) as c:
         wait_ready(c)

@@ -14,7 +14,7 @@ NAMES = (
 )
 
 
-def test_the_exposition_has_every_metric_after_one_job(client):
+def test_the_exposition_has_every_metric_after_one_job(client, backend):
     job = client.post("/v1/sample", json={}).json()
     assert wait_for(client, job["id"])["status"] == "succeeded"
     deadline = time.monotonic() + 10
@@ -29,7 +29,10 @@ def test_the_exposition_has_every_metric_after_one_job(client):
     assert 'route="/v1/jobs/{job_id}"' in text  # templates, not concrete ids
     assert "nemf_workers_alive 1.0" in text and "nemf_queue_depth 0.0" in text
     assert "nemf_jobs_running 0.0" in text
-    assert "nemf_workers_busy" not in text  # PostgreSQL only
+    if backend == "postgres":  # busy workers are counted from the database
+        assert "nemf_workers_busy 0.0" in text
+    else:
+        assert "nemf_workers_busy" not in text
 
 
 def test_metrics_need_the_api_key_when_one_is_set(client, api_key):

@@ -267,14 +267,21 @@ def test_worker_and_replica_commands_refuse_a_sqlite_database(tmp_path):
 
 
 def test_a_local_pool_on_postgres_heartbeats_its_job(tiny_checkpoint, postgres_schema_url):
+    """...and the sweeper deletes the Procrastinate job no worker will need, once the pool took the job."""
     settings = replica_settings(postgres_schema_url, tiny_checkpoint).model_copy(
         update={"local_workers": True, "workers": 1}
     )
+
+    def waiting() -> int:
+        with psycopg.connect(postgres_schema_url) as db:
+            return db.execute("SELECT COUNT(*) FROM procrastinate_jobs WHERE status = 'todo'").fetchone()[0]
+
     with TestClient(create_app(settings)) as client:
         job = client.post("/v1/reconstruct", json=reconstruct_body(2000)).json()
         wait_for_progress(client, job["id"], timeout=60)
         time.sleep(LOST_AFTER_S + 1)  # longer than the timeout: alive by its heartbeats
         assert client.get(f"/v1/jobs/{job['id']}").json()["status"] == "running"
+        assert waiting() == 0  # swept while it ran
         client.delete(f"/v1/jobs/{job['id']}")
         assert wait_for(client, job["id"], timeout=20)["status"] == "cancelled"
 

@@ -22,8 +22,7 @@ from service.jobs.pg_local import free_port
 from service.jobs.queue_procrastinate import upgrade_schema
 from service.jobs.status import FINAL
 from service.jobs.store_postgres import PostgresJobStore
-from tests.service.conftest import motion_doc
-from tests.service.jobs.conftest import Postgres
+from tests.service.conftest import Postgres, motion_doc
 
 pytestmark = pytest.mark.slow
 

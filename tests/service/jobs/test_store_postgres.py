@@ -17,7 +17,8 @@ from nemf_apps.cli import app as cli
 from service.jobs import migrations
 from service.jobs.store import IdempotencyConflictError, JobStore, QueueFullError, StoreUnavailableError
 from service.jobs.store_postgres import PostgresJobStore
-from tests.service.jobs.conftest import Postgres, twin
+from tests.service.conftest import Postgres
+from tests.service.jobs.conftest import twin
 
 
 def _together(n: int, work) -> list:
@@ -101,6 +102,24 @@ def _finished_ago(store, job_id: str, seconds: float) -> None:
     else:
         with store._connect() as db:
             db.execute("UPDATE jobs SET finished_at = %s WHERE id = %s", (time.time() - seconds, job_id))
+
+
+def test_a_dead_workers_jobs_are_settled_by_host_and_pid_not_by_pid_alone(postgres_schema_url):
+    """A server's pool fails (or re-queues) the job of its dead worker 77; worker 77 of another machine,
+    on the same database, keeps running its own."""
+    store = PostgresJobStore(postgres_schema_url)
+    try:
+        mine, theirs, drained = (store.create("sample", {"n": i}, queue_limit=10)[0] for i in range(3))
+        assert {store.claim(77).id, store.claim(77).id} == {mine.id, theirs.id}
+        assert store.claim(78).id == drained.id
+        with psycopg.connect(postgres_schema_url) as db:
+            db.execute("UPDATE jobs SET worker_host = 'elsewhere' WHERE id = %s", (theirs.id,))
+        assert store.fail_running("worker died", worker_pid=77) == 1
+        assert store.requeue_running(77) == 0
+        assert store.get(mine.id).status == "failed" and store.get(theirs.id).status == "running"
+        assert store.requeue_running(78) == 1 and store.get(drained.id).status == "queued"
+    finally:
+        store.close()
 
 
 def test_retention_purges_only_jobs_finished_before_it(store):

@@ -27,9 +27,9 @@ def model():
 
 
 @pytest.fixture(scope="module")
-def client(tmp_path_factory):
+def client(new_database):
     """The service on the bundled model."""
-    db = tmp_path_factory.mktemp("rigs") / "jobs.sqlite3"
+    db = new_database("rigs")
     with TestClient(create_app(Settings(database=db, workers=1, threads_per_worker=1))) as c:
         wait_ready(c)
         yield c
