@@ -30,6 +30,7 @@ from service.problems import install_handlers
 from service.routes import health, jobs, model, tasks
 from service.settings import Settings
 from service.state import ServiceState, require_api_key
+from service.viewer import install_viewer
 
 
 def open_state(settings: Settings, metrics: Metrics | None = None) -> ServiceState:
@@ -119,5 +120,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(model.router, prefix="/v1", dependencies=secured)
     app.include_router(metrics_routes.router, dependencies=secured)
     install_docs(app, dependencies=secured)
+    install_viewer(app)  # public static page; its data reads go through /v1 with the key
     app.include_router(health.router)
     return app

@@ -1,4 +1,4 @@
-"""Job resources: status, list, progress events (SSE), result (JSON, BVH or binary glTF) and cancellation."""
+"""Job resources: status, list, input, progress events (SSE), result (JSON, BVH or glTF) and cancellation."""
 
 from __future__ import annotations
 
@@ -44,6 +44,15 @@ def list_jobs(state: StateDep, limit: Annotated[int, Query(ge=1, le=500)] = 50) 
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=error_responses(401, 404, 503))
 def get_job(job_id: str, state: StateDep) -> JobOut:
     return JobOut.of(_job(state, job_id))
+
+
+@router.get("/jobs/{job_id}/input", responses=error_responses(401, 404, 503))
+def get_input(job_id: str, state: StateDep) -> dict:
+    """What the job was given, as queued: ``{"kind", "inputs", "options"}``. Motion inputs are motion
+    sources (``{"format": "json", "document": ...}`` or ``{"format": "bvh", "text": ..., "units": ...}``),
+    an in-betweening's ``keyframes`` is its keyframe document (the viewer draws both over the result)."""
+    spec = _job(state, job_id).spec
+    return {"kind": spec.get("kind"), "inputs": spec.get("inputs", {}), "options": spec.get("options", {})}
 
 
 EVENTS_POLL_S = 0.25  # how often the stream reads the job from the store

@@ -1,0 +1,59 @@
+"""Python client of the nemf REST service (Neural Motion Fields): sync ``Client`` and asyncio
+``AsyncClient``, typed errors carrying the service's problem documents, retries of 429/503 honouring
+``Retry-After``, job progress from the server-sent event stream (a tqdm bar when tqdm is installed).
+
+Needs only httpx and pydantic: nothing of the service, torch or numpy.
+"""
+
+from nemf_client.async_client import AsyncClient
+from nemf_client.client import Client
+from nemf_client.errors import (
+    BadRequest,
+    Conflict,
+    ConnectionFailed,
+    JobCancelled,
+    JobFailed,
+    NemfError,
+    NotFound,
+    PayloadTooLarge,
+    ProblemError,
+    ServerError,
+    ServiceUnavailable,
+    TooManyRequests,
+    Unauthorized,
+    UnsupportedMediaType,
+    ValidationError,
+    WaitTimeout,
+)
+from nemf_client.models import FieldError, Job, Problem, Progress, ProgressEvent
+from nemf_client.retry import NO_RETRY, RetryPolicy
+
+__version__ = "0.1.0"
+__all__ = [
+    "NO_RETRY",
+    "AsyncClient",
+    "BadRequest",
+    "Client",
+    "Conflict",
+    "ConnectionFailed",
+    "FieldError",
+    "Job",
+    "JobCancelled",
+    "JobFailed",
+    "NemfError",
+    "NotFound",
+    "PayloadTooLarge",
+    "Problem",
+    "ProblemError",
+    "Progress",
+    "ProgressEvent",
+    "RetryPolicy",
+    "ServerError",
+    "ServiceUnavailable",
+    "TooManyRequests",
+    "Unauthorized",
+    "UnsupportedMediaType",
+    "ValidationError",
+    "WaitTimeout",
+    "__version__",
+]

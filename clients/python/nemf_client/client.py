@@ -1,0 +1,232 @@
+"""``Client``: the synchronous client (httpx's sync API; the operations are ``nemf_client.ops``).
+
+with Client("http://127.0.0.1:8000") as nemf:
+    job = nemf.submit("inbetween", keyframes="examples/keyframes_walk.json", iterations=50)
+    nemf.wait(job)                      # a progress bar (with tqdm installed)
+    nemf.download(job, "filled.bvh")    # or .json, .glb
+    motion = nemf.inbetween("examples/keyframes_walk.json")["motion"]  # submit, wait, result
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, TypeVar
+
+import httpx
+
+from nemf_client import ops
+from nemf_client.base import ClientBase
+from nemf_client.endpoints import Result, ResultFormat
+from nemf_client.files import Input
+from nemf_client.models import Job
+from nemf_client.progress import ProgressArg
+
+T = TypeVar("T")
+
+
+class _Stream:
+    """The event stream an operation has open (at most one)."""
+
+    def __init__(self) -> None:
+        self.response: httpx.Response | None = None
+        self.lines = None
+
+    def open(self, response: httpx.Response) -> None:
+        self.close()
+        self.response = response
+        if response.status_code >= 400:
+            response.read()
+        else:
+            self.lines = response.iter_lines()
+
+    def close(self) -> None:
+        if self.response is not None:
+            self.response.close()
+        self.response, self.lines = None, None
+
+
+class Client(ClientBase):
+    """The nemf service over HTTP, synchronously (settings: ``ClientBase``). Jobs are ``Job``s or their
+    ids; task options are keyword arguments (``iterations=50``, ``fps=60``, ``foot_lock=True``...), as
+    the service's endpoints name them."""
+
+    _http_class = httpx.Client
+
+    def _run(self, op: ops.Op[T]) -> T:
+        """Run an operation: its steps with httpx and ``time.sleep``, a transport error thrown into it."""
+        stream, value, error = _Stream(), None, None
+        try:
+            while True:
+                try:
+                    step = op.send(value) if error is None else op.throw(error)
+                except StopIteration as stop:
+                    return stop.value
+                value, error = None, None
+                try:
+                    value = self._step(step, stream)
+                except httpx.TransportError as exc:
+                    error = ops.connection_failed(exc, step)
+        finally:
+            stream.close()
+            op.close()
+
+    def _step(self, step: ops.Step, stream: _Stream):
+        if isinstance(step, ops.Send):
+            return self._http.send(self._build(step.call))
+        if isinstance(step, ops.Open):
+            stream.open(self._http.send(self._build(step.call), stream=True))
+            return stream.response
+        if isinstance(step, ops.ReadLine):
+            return next(stream.lines, None)
+        if isinstance(step, ops.Close):
+            return stream.close()
+        time.sleep(step.seconds)
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- jobs ----------------------------------------------------------------------------------------
+
+    def submit(
+        self, task: str, *, options: dict | None = None, idempotency_key: str | None = None, **fields: Any
+    ) -> Job:
+        """Queue a task (``reconstruct``, ``inbetween``, ``sample``, ``interpolate``, ``compose``,
+        ``fit``): its inputs by field name (``keyframes=``, ``motion=``, ``a=``/``b=``, ``local=``/
+        ``global_=``; each a path, the text or bytes of a BVH or JSON file, or a dict), the rest options.
+        Retries send the same ``Idempotency-Key`` (a fresh uuid4 unless given)."""
+        return self._run(self._submit_op(task, options, idempotency_key, fields))
+
+    def get(self, job: Job | str) -> Job:
+        """The job as the service shows it now."""
+        return self._run(ops.get_job(job, self.retry))
+
+    def jobs(self, limit: int = 50) -> list[Job]:
+        """The most recent jobs, newest first."""
+        return self._run(ops.list_jobs(limit, self.retry))
+
+    def wait(self, job: Job | str, progress: ProgressArg = True, timeout: float | None = None) -> Job:
+        """Follow a job to its end (its event stream; polling if that drops); ``progress``: True for a
+        tqdm bar, a function called with each ``ProgressEvent``, or False. The succeeded job; else
+        ``JobFailed``, ``JobCancelled``, or ``WaitTimeout`` after ``timeout`` seconds."""
+        return self._run(self._wait_op(job, progress, timeout))
+
+    def cancel(self, job: Job | str) -> Job:
+        """Cancel a job (a running one stops within a few iterations: ``cancel_requested`` until then)."""
+        return self._run(ops.cancel(job, self.retry))
+
+    def result(self, job: Job | str, format: ResultFormat = "json", index: int | None = None) -> Result:
+        """A succeeded job's result: ``json`` a dict, ``bvh`` the text (cm), ``glb`` bytes (metres, Y up);
+        ``index`` picks one of several motions (needed for BVH and glTF of those)."""
+        return self._run(ops.result(job, format, index, self.retry))
+
+    def download(
+        self, job: Job | str, path: str | Path, format: str | None = None, index: int | None = None
+    ) -> Path:
+        """Write a job's result to ``path``, its format by the suffix (.json, .bvh, .glb) unless given."""
+        return self._run(self._download_op(job, path, format, index))
+
+    def model(self) -> dict:
+        """The model's metadata: skeleton, fps, clip length, configuration, provenance, license."""
+        return self._run(ops.get_json("/v1/model", self.retry))
+
+    # --- tasks: submit, wait, result -----------------------------------------------------------------
+
+    def reconstruct(
+        self,
+        motion: Input,
+        *,
+        progress: ProgressArg = True,
+        format: ResultFormat = "json",
+        index: int | None = None,
+        timeout: float | None = None,
+        **options: Any,
+    ) -> Result:
+        """Re-express a motion (BVH or JSON) through the prior; options ``iterations``, ``fps``, ``units``
+        (of a BVH file), ``rig``, ``out_units``, ``out_up_axis``, ``rotation_format``."""
+        return self._run(
+            self._run_op("reconstruct", {"motion": motion}, options, progress, format, index, timeout)
+        )
+
+    def inbetween(
+        self,
+        keyframes: Input,
+        *,
+        progress: ProgressArg = True,
+        format: ResultFormat = "json",
+        index: int | None = None,
+        timeout: float | None = None,
+        **options: Any,
+    ) -> Result:
+        """Fill the frames between keyframes (keyframe JSON); options ``iterations``, ``start``,
+        ``contact_weight``, ``foot_lock``, and the output options."""
+        return self._run(
+            self._run_op("inbetween", {"keyframes": keyframes}, options, progress, format, index, timeout)
+        )
+
+    def sample(
+        self,
+        *,
+        progress: ProgressArg = True,
+        format: ResultFormat = "json",
+        index: int | None = None,
+        timeout: float | None = None,
+        **options: Any,
+    ) -> Result:
+        """``count`` motions from the prior; options ``count``, ``seed``, ``fps``, ``skeleton`` (a motion
+        input of the target rig)."""
+        return self._run(self._run_op("sample", {}, options, progress, format, index, timeout))
+
+    def interpolate(
+        self,
+        a: Input,
+        b: Input,
+        *,
+        progress: ProgressArg = True,
+        format: ResultFormat = "json",
+        index: int | None = None,
+        timeout: float | None = None,
+        **options: Any,
+    ) -> Result:
+        """``steps`` motions from ``a`` to ``b`` along the latent line; options ``steps``,
+        ``iterations``, ``fps``."""
+        return self._run(
+            self._run_op("interpolate", {"a": a, "b": b}, options, progress, format, index, timeout)
+        )
+
+    def compose(
+        self,
+        local: Input,
+        global_: Input,
+        *,
+        progress: ProgressArg = True,
+        format: ResultFormat = "json",
+        index: int | None = None,
+        timeout: float | None = None,
+        **options: Any,
+    ) -> Result:
+        """The body motion of ``local`` with the root orientation of ``global_``."""
+        return self._run(
+            self._run_op(
+                "compose", {"local": local, "global": global_}, options, progress, format, index, timeout
+            )
+        )
+
+    def fit(
+        self,
+        motion: Input,
+        *,
+        progress: ProgressArg = True,
+        format: ResultFormat = "json",
+        index: int | None = None,
+        timeout: float | None = None,
+        **options: Any,
+    ) -> Result:
+        """Fit a single-motion NeMF to a motion of any skeleton; options ``iterations``, ``fps``, ``units``."""
+        return self._run(self._run_op("fit", {"motion": motion}, options, progress, format, index, timeout))
