@@ -159,6 +159,21 @@ class Skeleton:
         """True when both have the same joint names in the same order with the same parents."""
         return self.names == other.names and self.parents == other.parents
 
+    def same_rig(self, other: Skeleton, atol_m: float = 1e-6) -> bool:
+        """True when a motion on one is a motion on the other as it is: the same topology, up axis and
+        rest offsets (compared in metres, within ``atol_m``). Same names alone are not enough: a Z-up
+        document or one with other bone lengths needs retargeting."""
+        if not self.same_topology(other) or self.up_axis != other.up_axis:
+            return False
+        if self.units == other.units:
+            scale = UNIT_SCALE.get(self.units, 1.0)
+            mine, theirs = self.offsets * scale, other.offsets * scale
+        elif self.units in UNIT_SCALE and other.units in UNIT_SCALE:
+            mine, theirs = self.offsets * UNIT_SCALE[self.units], other.offsets * UNIT_SCALE[other.units]
+        else:
+            return False
+        return bool(np.allclose(mine, theirs, rtol=0.0, atol=atol_m))
+
     def to_dict(self) -> dict:
         """JSON-ready description (the ``skeleton`` block of the JSON motion format)."""
         return {

@@ -383,7 +383,7 @@ def inbetween_batch(
     for kf in keyframe_sets:
         check_keyframe_lengths(kf)
     bindings = [
-        None if kf.skeleton.same_topology(model.skeleton) else binding(model, kf.skeleton, rig)
+        None if kf.skeleton.same_rig(model.skeleton) else binding(model, kf.skeleton, rig)
         for kf in keyframe_sets
     ]
     on_model = [kf if b is None else b.keyframes_to_model(kf) for kf, b in zip(keyframe_sets, bindings)]

@@ -77,7 +77,7 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
                     f"{value.length} frames at {value.fps:g} fps are {frames} at the model's {fps:g} fps, "
                     f"more than the limit of {s.max_inbetween_frames}",
                 )
-            if not value.skeleton.same_topology(state.skeleton):
+            if not value.skeleton.same_rig(state.skeleton):
                 resolve_rig(value.skeleton, state.skeleton, rig)  # RigMapError -> 422
         elif isinstance(value, Skeleton):  # a sampling job's target rig
             resolve_rig(value, state.skeleton, rig)

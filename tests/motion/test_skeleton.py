@@ -152,6 +152,15 @@ def test_same_topology_compares_names_and_parents_only():
     assert not sk.same_topology(make(names=("root", "spine", "head", "hand")))
 
 
+def test_same_rig_also_needs_the_up_axis_and_the_rest_offsets_in_metres():
+    sk = make()
+    assert sk.same_rig(make()) and sk.same_rig(make(offsets=sk.offsets / 100, units="m"))
+    assert not sk.same_rig(make(up_axis="z"))
+    assert not sk.same_rig(make(offsets=sk.offsets * 1.01))
+    assert not sk.same_rig(make(offsets=sk.offsets, units="m"))  # the same numbers in other units
+    assert not sk.same_rig(make(parents=(-1, 0, 1, 2)))
+
+
 def test_dict_round_trip_keeps_everything():
     """to_dict -> from_dict gives an equal skeleton, including units, up axis, orders and End Sites."""
     sk = make(units="m", up_axis="z")

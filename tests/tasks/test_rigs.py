@@ -21,6 +21,8 @@ RIGS = {  # name: (preset, stock_skeleton options, frame rate)
     "lafan1-a-pose": ("lafan1", {"pose": "A"}, 30.0),
     "smpl-inches-z-up": ("smpl", {"units": "in", "up_axis": "z"}, 60.0),
     "mixamo-xyz": ("mixamo", {"euler_order": "XYZ"}, 24.0),
+    # the model's own joint names on another rest pose, in inches and Z up: still a rig to bind
+    "model-names-inches-z-up": ("model", {"units": "in", "up_axis": "z"}, 30.0),
 }
 
 
@@ -75,9 +77,12 @@ def test_inbetweening_on_a_rig_keeps_every_given_value_exactly(model, real_take,
         np.testing.assert_array_equal(out.rotations[f, given], kf.rotations[i, given])
         if kf.root_mask[i]:
             np.testing.assert_array_equal(out.root_positions[f], kf.root_positions[i])
-    # the in-between is the model's motion, not a copy of the keys: it moves between them
+    # the in-between is the model's motion, not a copy of the keys: it moves between them, at the
+    # pace of the take (a rig read as the model's own, in the wrong units or axes, jumps)
     gap = slice(context[-1] + 1, middle)
     assert np.abs(np.diff(out.root_positions[gap], axis=0)).sum() > 0
+    steps = np.linalg.norm(np.diff(out.root_positions[context[-1] :], axis=0), axis=1)
+    assert steps.max() <= 1.25 * np.linalg.norm(np.diff(motion.root_positions, axis=0), axis=1).max()
 
 
 @pytest.mark.real_data
