@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from nemf_apps.cli import bench, convert, data, db, info, serve, tasks, train, worker
+from nemf_apps.cli import bench, convert, data, db, info, serve, tasks, train, viz, worker
 
 app = typer.Typer(
     name="nemf",
@@ -28,6 +28,8 @@ app.command("compose")(tasks.compose)
 app.command("fit")(tasks.fit)
 app.command("serve")(serve.serve)
 app.command("worker")(worker.worker)
+app.command("latent-map")(viz.latent_map)
+app.command("plot")(viz.plot)
 
 
 def main() -> None:
