@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-import numpy as np
 import torch
 
 from nemf_core.errors import TaskInputError
@@ -24,7 +23,7 @@ from nemf_core.model.fill import slerp_fill_tensors
 from nemf_core.model.keyframe_encoder import keyframe_latents
 from nemf_core.motion.fill import restore_points, restore_quats
 from nemf_core.motion.motion import Motion
-from nemf_core.motion.ops import face_forward_tensors, resample, resampled_frames
+from nemf_core.motion.ops import face_forward_tensors, resampled_frames
 from nemf_core.motion.skeleton import unit_factor
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ClipProgressCallback, ProgressCallback, task_config
@@ -185,24 +184,15 @@ def lock_feet(
 
     The GMP is a convolution trained at the model's rate: at another rate it reads each clip resampled
     to the model's rate, and its contact probabilities are interpolated back (the fades scale too)."""
-    from nemf_core.features.representation import local_features
+    from nemf_core.tasks.contacts import contact_probabilities
     from nemf_core.tasks.foot_lock import foot_lock
 
     sk = model.skeleton
     fps = fps or model.fps
-    offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
     out = []
     for b in range(quats.shape[0]):
         motion = Motion(sk, quats[b].numpy(), root[b].numpy(), fps)
-        at_model = resample(motion, model.fps)
-        R = quat_to_matrix(torch.from_numpy(at_model.rotations)).float()[None]
-        with torch.no_grad():
-            feats = local_features(R, offsets, sk.parents, model.fps)
-            contacts = torch.sigmoid(model.gmp(feats)["contact_logits"].float())[0].double().numpy()
-        if at_model.num_frames != motion.num_frames or fps != model.fps:
-            times = np.arange(motion.num_frames) * (model.fps / fps)
-            src = np.arange(at_model.num_frames)
-            contacts = np.stack([np.interp(times, src, c) for c in contacts.T], axis=1)
+        contacts = contact_probabilities(model, motion)
         blend = max(1, round(4 * fps / model.fps))
         locked = foot_lock(motion, model.profile, contacts=contacts, keep=keep[b].numpy(), blend_frames=blend)
         out.append(torch.from_numpy(locked.rotations).to(quats.dtype))

@@ -13,6 +13,7 @@ from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.motion.axes import to_up_axis
 from nemf_core.motion.motion import Motion
 from nemf_core.tasks.blend import compose, interpolate
+from nemf_core.tasks.contacts import Contacts, predicted_contacts
 from nemf_core.tasks.fit import fit_motion
 from nemf_core.tasks.inbetween import inbetween
 from nemf_core.tasks.reconstruct import reconstruct
@@ -27,7 +28,9 @@ def run_job(
     model: NeMFModel, spec: dict, progress: Progress | None = None, should_stop: ShouldStop | None = None
 ) -> dict:
     """Run the job ``spec`` (see ``service.jobs.spec``) and return ``{"motion": doc}`` or
-    ``{"motions": [doc, ...]}`` with JSON motion documents (skeleton included, the input's units).
+    ``{"motions": [doc, ...]}`` with JSON motion documents (skeleton included, the input's units). The
+    model's tasks (all but ``fit``) add to each document the GMP's foot contacts on its rig
+    (``"contacts"``: ``tasks.contacts.Contacts.to_dict``), which readers of motions ignore.
 
     Options a spec leaves out take the core's defaults (iterations: the task's ``TTOConfig``).
     Raises the core's errors (MotionFormatError, SkeletonMismatchError, TaskInputError, ValueError) for
@@ -101,22 +104,35 @@ def run_job(
         )
     else:
         raise ValueError(f"unknown job kind {kind!r}")
-    return result_document(out, opts)
+    return job_result(model, kind, out, opts)
 
 
-def result_document(out: Motion | list[Motion], options: dict | None = None) -> dict:
+def job_result(model: NeMFModel, kind: str, out: Motion | list[Motion], options: dict) -> dict:
+    """The result of a job of ``kind`` whose task returned ``out``: ``result_document`` with the GMP's
+    contacts of each motion (not for ``fit``, which does not use the model)."""
+    if kind == "fit":
+        return result_document(out, options)
+    motions = out if isinstance(out, list) else [out]
+    rig = options.get("rig", "auto")
+    return result_document(out, options, [predicted_contacts(model, m, rig) for m in motions])
+
+
+def result_document(
+    out: Motion | list[Motion], options: dict | None = None, contacts: list[Contacts] | None = None
+) -> dict:
     """``{"motion": doc}`` or ``{"motions": [...]}`` of JSON motion documents in the spec's output
     conventions (``out_units``, ``out_up_axis``, ``rotation_format``; unset: the result's, which are the
-    input's)."""
+    input's), each with its ``contacts`` (one per motion) where given."""
     options = options or {}
 
-    def document(m: Motion) -> dict:
+    def document(m: Motion, c: Contacts | None) -> dict:
         if options.get("out_units"):
             m = m.to_units(options["out_units"])
         if options.get("out_up_axis"):
             m = to_up_axis(m, options["out_up_axis"])
-        return json_motion.to_dict(m, options.get("rotation_format", "quat_wxyz"))
+        doc = json_motion.to_dict(m, options.get("rotation_format", "quat_wxyz"))
+        return doc if c is None else {**doc, "contacts": c.to_dict()}
 
-    if isinstance(out, list):
-        return {"motions": [document(m) for m in out]}
-    return {"motion": document(out)}
+    motions = out if isinstance(out, list) else [out]
+    docs = [document(m, c) for m, c in zip(motions, contacts or [None] * len(motions))]
+    return {"motions": docs} if isinstance(out, list) else {"motion": docs[0]}

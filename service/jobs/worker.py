@@ -170,7 +170,7 @@ def execute_batch(
     def should_stop() -> bool:
         return all([stop() for stop in stops])  # noqa: C419 (a list: every job's flags are refreshed)
 
-    from service.jobs.runner import result_document
+    from service.jobs.runner import job_result
 
     try:
         opts = ready[0].spec.get("options", {})  # the same for every job of a batch (batch_key)
@@ -195,7 +195,8 @@ def execute_batch(
         if stop.orphaned:
             log.warning("job %s abandoned: the server has exited", job.id)
             continue
-        recorder.record(job.id, _outcome(stop, result_document(motion, job.spec.get("options"))), stop)
+        result = job_result(model, "inbetween", motion, job.spec.get("options", {}))
+        recorder.record(job.id, _outcome(stop, result), stop)
 
 
 @dataclass(frozen=True)

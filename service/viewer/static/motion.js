@@ -128,7 +128,19 @@ export function clipFromDoc(doc, name, skeleton = null) {
     }
   }
   if (docJ !== J) fail(`the motion has ${docJ} joints, its skeleton ${J}`);
-  return { name, fps: Number(doc.fps), units, upAxis, names, parents, offsets, ends, frames: T, rot, root, trans };
+  const predicted = predictedContacts(doc.contacts, names, T);
+  return { name, fps: Number(doc.fps), units, upAxis, names, parents, offsets, ends, frames: T, rot, root, trans, predicted };
+}
+
+// A result's "contacts" block (the model's GMP: joint names and a probability per frame and joint) ->
+// { joints: indices into names, probability: (T x C) flat }, or null where there is none to use.
+function predictedContacts(block, names, T) {
+  if (!block || !Array.isArray(block.joints) || !Array.isArray(block.probability)) return null;
+  const joints = block.joints.map((n) => names.indexOf(n));
+  if (joints.some((j) => j < 0) || block.probability.length !== T) return null;
+  const C = joints.length, probability = new Float64Array(T * C);
+  for (let t = 0; t < T; t++) probability.set(block.probability[t].slice(0, C), t * C);
+  return { joints, probability };
 }
 
 // BVH text -> clip, with nemf_core.io.bvh's conventions: position channels replace the OFFSET, the root's
@@ -297,6 +309,10 @@ const TOE = /(toe|ball)/i;
 // speed under 0.3 m/s. Returns {joints: [j...], contact: Uint8Array(T * C)}.
 export function footContacts(clip, world) {
   const J = clip.names.length, T = clip.frames, stride = (J + clip.ends.length) * 3;
+  if (clip.predicted) { // the model's predictions, where the result carries them: contact at p >= 0.5
+    const { joints, probability } = clip.predicted;
+    return { joints, contact: Uint8Array.from(probability, (p) => (p >= 0.5 ? 1 : 0)), predicted: true };
+  }
   const joints = clip.names.map((n, j) => j).filter((j) => FOOT.test(clip.names[j]) || TOE.test(clip.names[j]));
   const up = "xyz".indexOf(clip.upAxis), m = UNIT_SCALE[clip.units];
   const contact = new Uint8Array(T * joints.length);

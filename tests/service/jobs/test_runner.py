@@ -33,3 +33,27 @@ def test_bad_input_raises_the_core_error_naming_the_field(model):
     doc["rotations"][2][1] = [0, 0, 0, 0]
     with pytest.raises(MotionFormatError, match=r"motion\.rotations\[2\]\[1\]"):
         run_job(model, job_spec("reconstruct", {"motion": json_source(doc)}, {}), None, None)
+
+
+def test_results_carry_the_gmps_contacts_on_the_results_rig_and_readers_ignore_them(model):
+    import numpy as np
+
+    from nemf_core.tasks.contacts import predicted_contacts
+
+    spec = job_spec("reconstruct", {"motion": json_source(motion_doc(30))}, {"iterations": 1, "fps": 60})
+    doc = run_job(model, spec, None, None)["motion"]
+    motion = json_motion.from_dict(doc)  # the extra key is ignored
+    contacts = doc["contacts"]
+    assert contacts["joints"] == list(model.profile.contact_joints)
+    p = np.asarray(contacts["probability"])
+    assert p.shape == (motion.num_frames, len(model.profile.contact_joints)) and motion.fps == 60
+    assert ((p >= 0) & (p <= 1)).all()
+    expected = predicted_contacts(model, motion).probability
+    np.testing.assert_allclose(p, expected, atol=1e-3)  # rounded to 3 decimals
+    sampled = run_job(model, job_spec("sample", {}, {"count": 2, "seed": 1}), None, None)["motions"]
+    assert all(len(m["contacts"]["probability"]) == 128 for m in sampled)
+
+
+def test_fit_results_carry_no_contacts(model):
+    spec = job_spec("fit", {"motion": json_source(motion_doc(30))}, {"iterations": 2})
+    assert "contacts" not in run_job(model, spec, None, None)["motion"]

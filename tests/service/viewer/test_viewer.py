@@ -196,6 +196,16 @@ def test_a_reconstruction_shows_its_input(viewer, jobs, server):
         )
 
 
+def test_the_marked_contacts_are_the_models_predictions_in_the_result(viewer, jobs):
+    for panel, kind in enumerate(("inbetween", "reconstruct")):
+        block = jobs[kind]["result"]["contacts"]  # the GMP's, from the worker
+        probability = np.asarray(block["probability"])
+        assert probability.shape == (len(jobs[kind]["result"]["root_positions"]), len(block["joints"]))
+        for frame in range(0, len(probability), 5):
+            expected = [n for n, p in zip(block["joints"], probability[frame]) if p >= 0.5]
+            assert viewer.js(f"window.nemfViewer.contacts({panel}, {frame})") == expected
+
+
 def test_playback_controls(viewer):
     page = viewer.page
     page.fill("#timeline", "17")  # scrub
