@@ -3,6 +3,10 @@
 "decoder" times the field and the pose terms only; "with GMP" adds the global motion predictor and the
 translation term, as every task's energy does. Paper-sized networks are timed with random weights (speed
 does not depend on training).
+
+``make_step`` / ``step_seconds`` / ``step_flops``: one Adam step at any batch size, in the two cases of the
+released code's step timer (``dec``: the field, rotations and kinematics with the rotation, position and
+orientation terms; ``full``: the whole TTO energy), for ``release_speed``'s side-by-side comparison.
 """
 
 from __future__ import annotations
@@ -66,6 +70,93 @@ def seconds_per_iteration(model: NeMFModel, with_gmp: bool, bf16: bool, iteratio
         if i:
             times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+STEP_CASES = ("dec", "full")
+"""``dec``: the field, 6D to rotation matrices and kinematics, with the rotation, position and
+orientation terms; ``full``: the whole TTO energy (``optimization.engine.energy``: the GMP, its root
+integration and the translation term too)."""
+
+
+def make_step(model: NeMFModel, case: str, batch: int, seed: int = 0):
+    """One Adam step of a test-time optimization of ``batch`` clips of the model's clip length, as a
+    function of no arguments returning the energy (detached): zero_grad, energy, backward, (fused) Adam
+    step and StepLR (200 iterations, factor 0.7), as the released code's loop body. Targets: the decoding of random latents (the root lifted 0.9 m), the
+    start from other random latents (B, Zl), (B, Zg)."""
+    from nemf_core.model.decoding import _field_outputs
+    from nemf_core.model.field import clip_times
+    from nemf_core.model.fused.terms import energy_terms, term_weights
+    from nemf_core.motion.kinematics import positions_from_global_rotations
+
+    if case not in STEP_CASES:
+        raise ValueError(f"unknown case {case!r}; known: {STEP_CASES}")
+    cfg = model.config
+    g = torch.Generator().manual_seed(seed)
+    zl_t, zg_t = torch.randn(batch, cfg.z_local, generator=g), torch.randn(batch, cfg.z_global, generator=g)
+    with torch.no_grad():
+        R, root = decode_tensors(model, zl_t, zg_t)
+    root = root.clone()
+    root[..., ["x", "y", "z"].index(model.skeleton.up_axis)] += 0.9
+    targets = Targets.full(R, root)
+    zl = torch.randn(batch, cfg.z_local, generator=g).requires_grad_(True)
+    zg = torch.randn(batch, cfg.z_global, generator=g).requires_grad_(True)
+    tto = TTOConfig(lambda_trans=1.0 if case == "full" else 0.0)
+    opt = torch.optim.Adam([zl, zg], lr=tto.lr, fused=True)  # as ``optimize_latents``
+    sched = torch.optim.lr_scheduler.StepLR(opt, 200, tto.decay)  # the release's schedule
+    offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
+    parents = model.skeleton.parents
+    G_t, P_t = targets.pelvis_frame(offsets, parents)
+    weights = term_weights(targets, tto)
+    t = clip_times(model.clip_length, model.clip_length)
+
+    def step() -> torch.Tensor:
+        opt.zero_grad()
+        if case == "full":
+            loss = energy(model, zl, zg, targets, tto, (G_t, P_t), weights)
+        else:
+            local_R, G, _ = _field_outputs(model, zl, zg, t)
+            P = positions_from_global_rotations(G, offsets, parents)
+            loss = energy_terms(
+                G,
+                local_R,
+                P,
+                targets.root_positions,
+                G_t,
+                targets.local_rotmats,
+                P_t,
+                targets.root_positions,
+                weights,
+            )
+        loss.backward()
+        opt.step()
+        sched.step()
+        return loss.detach()
+
+    return step
+
+
+def step_seconds(model: NeMFModel, case: str, batch: int, warm: int = 3, iters: int = 10) -> list[float]:
+    """Wall seconds of each of ``iters`` steps of :func:`make_step` after ``warm`` untimed ones."""
+    step = make_step(model, case, batch)
+    times = []
+    for i in range(warm + iters):
+        t0 = time.perf_counter()
+        step()
+        if i >= warm:
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def step_flops(model: NeMFModel, case: str, batch: int) -> int:
+    """Floating-point operations of one step of :func:`make_step` (``FlopCounterMode``: the matrix
+    products and convolutions, forward and backward; elementwise work is not counted)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    step = make_step(model, case, batch)
+    step()
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return int(counter.get_total_flops())
 
 
 @contextmanager
@@ -183,5 +274,8 @@ __all__ = [
     "inbetween_seconds",
     "model_with_config",
     "part_seconds",
+    "make_step",
     "seconds_per_iteration",
+    "step_flops",
+    "step_seconds",
 ]

@@ -196,15 +196,71 @@ def speed(
             help="also time each in-betweening and part with the fused paths switched off (nemf_core.model.fused), the reference for them",
         ),
     ] = False,
+    against_release: Annotated[
+        Path | None,
+        typer.Option(
+            help="instead of the tables above, time the authors' released code's TTO step (this folder's "
+            "tools/time_step.py, run as a subprocess) against this project's paper-sized step, alternating",
+            exists=True,
+            file_okay=False,
+        ),
+    ] = None,
+    release_python: Annotated[
+        str, typer.Option(help="the interpreter of the release's own environment (with --against-release)")
+    ] = "python",
+    batches: Annotated[
+        str, typer.Option(help="comma-separated batch sizes (with --against-release)")
+    ] = "1,16",
+    rounds: Annotated[
+        int, typer.Option(min=1, help="alternating rounds per case and batch (with --against-release)")
+    ] = 5,
+    warm: Annotated[
+        int,
+        typer.Option(min=0, help="untimed steps before each round's --iterations (with --against-release)"),
+    ] = 3,
+    flops: Annotated[
+        bool,
+        typer.Option(
+            "--flops", help="also count the FLOPs of one step of each side (with --against-release)"
+        ),
+    ] = False,
 ) -> None:
     """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP;
-    with --inbetween-frames, wall seconds of a default in-betweening of that window; with --parts-frames, each part's share."""
+    with --inbetween-frames, wall seconds of a default in-betweening of that window; with --parts-frames, each part's share.
+    With --against-release DIR, only the side-by-side comparison with the released code instead (per-round ms per step
+    and the median ratio release / ours with its quartiles; >1: this project is faster)."""
     import torch
 
     from nemf_apps.bench.tto_speed import model_with_config, seconds_per_iteration
     from nemf_core.model.checkpoint import load_checkpoint
     from nemf_core.model.config import model_config
 
+    if against_release is not None:
+        from nemf_apps.bench.release_speed import ReleaseError, paper_model, run_comparison
+
+        try:
+            sizes = tuple(_ints(batches))
+        except ValueError:
+            sizes = ()
+        if not sizes or min(sizes) < 1:
+            raise typer.BadParameter("batch sizes must be positive integers", param_hint="--batches")
+        try:
+            run_comparison(
+                against_release,
+                release_python,
+                sizes,
+                rounds,
+                warm,
+                iterations,
+                threads or 1,
+                flops,
+                model=paper_model(like=load_checkpoint(checkpoint, parts=("prior",)).skeleton),
+                echo=typer.echo,
+            )
+        except ReleaseError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(1) from None
+        return
     if threads:
         torch.set_num_threads(threads)
     base = load_checkpoint(checkpoint)

@@ -18,8 +18,12 @@ class ModelConfig:
     Root encoder: 1D-conv residual blocks with these channel counts, stride 2.
     Decoder: ``decoder_layers`` Linear-LayerNorm-ReLU layers of ``decoder_width``; the local head reads
     layer ``local_head_after`` and the last ``global_layers`` layers also see z_g.
-    GMP: skeleton-conv blocks (channels per joint, kernel ``gmp_kernel``, distance 1, stride 1), then
-    1D-conv blocks with ``gmp_conv_channels`` and kernel ``gmp_conv_kernel`` (default: ``gmp_kernel``).
+    GMP: skeleton-conv blocks (channels per joint, kernel ``gmp_kernel``, distance 1, stride 1), each
+    followed by a skeleton pooling when ``gmp_pool`` (24 -> 14 -> 9 -> 7 joints on SMPL, as the released
+    code), then 1D-conv blocks with ``gmp_conv_channels`` and kernel ``gmp_conv_kernel`` (default:
+    ``gmp_kernel``), then the output layer: a 1x1 convolution (``gmp_out_kernel`` 1), or a kernel
+    ``gmp_out_kernel`` convolution plus a 1x1 shortcut, without norm or activation (the released code's
+    last block, 15).
     """
 
     clip_length: int = 128
@@ -39,6 +43,10 @@ class ModelConfig:
     gmp_conv_channels: tuple[int, ...] = (512, 256, 256, 128)
     gmp_kernel: int = 15
     gmp_conv_kernel: int | None = None
+    gmp_pool: bool = False
+    """Skeleton pooling after each GMP skeleton block (False in configs saved before the field existed)."""
+    gmp_out_kernel: int = 1
+    """Temporal kernel of the GMP's output layer (odd); above 1 the layer also has a 1x1 shortcut."""
     integrated: bool = False
     """The supplement's integrated model (section 1.1): the field's global head also predicts the root's
     velocity and height (integrated like the GMP's), the root encoder also reads them, and no GMP is
@@ -54,6 +62,8 @@ class ModelConfig:
             raise ValueError("root_encoder_channels needs one entry per local encoder block")
         if not 1 <= self.local_head_after <= self.decoder_layers - self.global_layers:
             raise ValueError("local_head_after must come before the layers that see z_g")
+        if self.gmp_out_kernel < 1 or self.gmp_out_kernel % 2 == 0:
+            raise ValueError(f"gmp_out_kernel must be odd and positive, got {self.gmp_out_kernel}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -101,7 +111,13 @@ class TrainConfig:
         return cls(**d)
 
 
-PAPER = ModelConfig()
+PAPER = ModelConfig(gmp_conv_channels=(512, 256, 128), gmp_pool=True, gmp_out_kernel=15)
+"""The paper's sizes, as the authors' released networks (``configs/application.yaml`` and
+``configs/gmp.yaml``): the GMP pools the skeleton after each of its three skeleton blocks (30/60/120
+channels per joint, kernel 15; 24 -> 14 -> 9 -> 7 joints on SMPL, 840 channels into the 1D blocks),
+then 1D blocks 512 -> 256 -> 128 and a kernel-15 output block with a 1x1 shortcut. Checkpoints saved
+under the earlier ``paper`` sizes (no pooling, 512/256/256/128 and a 1x1 head) keep those: their saved
+config lacks the two GMP fields and names its own channels."""
 DEFAULT = ModelConfig(
     z_local=256,
     z_global=64,

@@ -6,14 +6,28 @@ The rotations and the GMP's input features go through the fused single nodes of 
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager, nullcontext
+
 import torch
 
 from nemf_core.features.representation import integrate_root_velocity, local_features, motion_from_tensors
+from nemf_core.model import fused
 from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.model.field import clip_times
 from nemf_core.model.fused.kinematics import decoded_rotations, gmp_features
 from nemf_core.motion.kinematics import positions_from_global_rotations
 from nemf_core.motion.motion import Motion
+
+
+def low_precision(module: torch.nn.Module, bf16: bool) -> AbstractContextManager:
+    """Where ``module`` runs in bfloat16 (``bf16``): with frozen weights, the fused paths' bfloat16
+    products (``fused.bf16_products``: large products only, the rest float32); while it trains, autocast.
+    Without ``bf16``, float32."""
+    if not bf16:
+        return nullcontext()
+    if fused.enabled() and not any(p.requires_grad for p in module.parameters()):
+        return fused.bf16_products()
+    return torch.autocast("cpu", dtype=torch.bfloat16)
 
 
 def _local_rotations(model: NeMFModel, z_local, z_global, t) -> torch.Tensor:
@@ -26,7 +40,7 @@ def _rotations(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Decoded (local rotations, pelvis-frame global rotations), each (B, T, J, 3, 3), at times t (T,)
     (``rotations_from_outputs`` as one autograd node, ``fused.kinematics``); ``bf16`` runs the field
-    under bfloat16 autocast, the rotations are float32."""
+    in bfloat16 (``low_precision``), the rotations are float32."""
     return _field_outputs(model, z_local, z_global, t, bf16)[:2]
 
 
@@ -35,7 +49,7 @@ def _field_outputs(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """(local rotations, global rotations) of :func:`_rotations`, and an integrated model's normalized
     root velocity and height (B, T, 4) from its global head (None for a model with a GMP)."""
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with low_precision(model.prior, bf16):
         rot6, glob = model.prior.decode(z_local, z_global, t)
     local_R, G = decoded_rotations(rot6.float(), glob[..., :6].float(), model.skeleton.parents)
     return local_R, G, (glob[..., 6:].float() if model.config.integrated else None)
@@ -59,7 +73,7 @@ def _gmp_translation(
 ) -> torch.Tensor:
     """Root positions (B, T, 3) integrated from the GMP's output on local rotations (B, T, J, 3, 3);
     ``kinematics``: their pelvis-frame (global rotations, positions) if already known; ``bf16`` runs
-    the GMP (not its input features) under bfloat16 autocast."""
+    the GMP (not its input features) in bfloat16 (``low_precision``)."""
     return _gmp_outputs(model, local_R, fps, start, kinematics, bf16)[0]
 
 
@@ -72,7 +86,7 @@ def _gmp_outputs(
         feats = local_features(local_R, _offsets(model, local_R), sk.parents, fps)
     else:
         feats = gmp_features(local_R, *kinematics, fps)  # features_from_kinematics as one autograd node
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with low_precision(model.gmp, bf16):
         g = model.gmp(feats)
     path = integrate_root_velocity(g["velocity"].float(), g["height"].float(), fps, sk.up_axis, start)
     return path, g["contact_logits"].float()
@@ -90,7 +104,7 @@ def decode_kinematics(
     """``decode_tensors`` at the model's rate, also returning the pelvis-frame global rotations
     (B, T, J, 3, 3) and joint positions (B, T, J, 3) (m) it computes on the way: (local rotations, root
     positions, global rotations, positions), float32, each computed once (what the TTO energy needs).
-    ``bf16`` runs the field and the GMP under bfloat16 autocast; the kinematics stay float32.
+    ``bf16`` runs the field and the GMP in bfloat16 (``low_precision``); the kinematics stay float32.
     ``contacts`` also returns the GMP's contact logits (B, T, C), fifth."""
     n = frames or model.clip_length
     t = clip_times(n, model.clip_length, device=z_local.device)

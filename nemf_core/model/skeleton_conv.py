@@ -133,6 +133,24 @@ class ConvResidual(nn.Module):
         return self.pool(y) if self.pool is not None else y
 
 
+class ConvOutput(nn.Module):
+    """An output block: a kernel-k "same" 1D conv plus a 1x1 shortcut, no norm, no activation (the
+    released GMP's last block; its residual weights 1/5 and 4/5 are folded into the weights).
+
+    (B, C_in, T) -> (B, C_out, T); k odd.
+    """
+
+    def __init__(self, c_in: int, c_out: int, kernel: int):
+        super().__init__()
+        if kernel % 2 == 0:
+            raise ValueError(f"the output block needs an odd kernel, got {kernel}")
+        self.conv = nn.Conv1d(c_in, c_out, kernel, padding=kernel // 2)
+        self.shortcut = nn.Conv1d(c_in, c_out, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv(x) + pointwise(self.shortcut, x)
+
+
 def _groups(channels: int, target: int = 8) -> int:
     """The largest group count <= target that divides ``channels``."""
     return max(g for g in range(1, target + 1) if channels % g == 0)

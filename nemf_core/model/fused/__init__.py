@@ -11,6 +11,12 @@ hand-written backward, and each has a value-and-gradient test against that path 
   (``features.representation.rotations_from_outputs`` and ``features_from_kinematics``);
 - ``terms``: the masked energy terms of the optimization (``terms.reference_terms``).
 
+Within ``with bf16_products():`` the fused paths multiply their large matrices (the field's hidden
+layers, forward and backward) in bfloat16 on float32 inputs and outputs, with float32 accumulation:
+this CPU's AMX units run a bfloat16 product about seven times faster than a float32 one. Everything
+else (LayerNorm, the heads, the latent terms, rotations, kinematics, the energy) stays float32. The TTO's
+``bf16`` setting turns it on; unlike autocast it keeps the fused paths.
+
 One check, ``applies``, says whether a fused path gives what autograd would: fused paths are on, no
 autocast is active, the inputs have the weights' dtype and device, and (for a network) none of its
 parameters requires a gradient, so training always takes the autograd path. One switch turns every
@@ -57,6 +63,26 @@ def disabled() -> Iterator[None]:
         yield
     finally:
         set_enabled(before)
+
+
+_bf16 = False
+
+
+def bf16() -> bool:
+    """Whether the fused paths multiply their large matrices in bfloat16 now (``bf16_products``)."""
+    return _bf16
+
+
+@contextmanager
+def bf16_products(on: bool = True) -> Iterator[None]:
+    """Within the block (``on``), the fused paths' large products run in bfloat16 (see the module)."""
+    global _bf16
+    before = _bf16
+    _bf16 = bool(on)
+    try:
+        yield
+    finally:
+        _bf16 = before
 
 
 def applies(module: torch.nn.Module | None, like: torch.Tensor, *inputs: torch.Tensor) -> bool:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import torch
 
 from nemf_core.model.fused import applies as _applies
+from nemf_core.model.fused import bf16 as _bf16_now
 from nemf_core.model.fused import weights_key
 
 
@@ -53,6 +54,30 @@ class FrozenWeights:
     global_t: torch.Tensor  # (W, 6), global_ (6, W), global_b (6,)
     global_: torch.Tensor
     global_b: torch.Tensor
+    half: Bf16Weights | None = None  # the bfloat16 copies (``bf16_products``), made on first use
+    frames: tuple[torch.Tensor, torch.Tensor] | None = None  # the last shared encoding and its terms
+
+    def bf16(self) -> Bf16Weights:
+        """The bfloat16 copies of the latent and hidden weights, made once."""
+        if self.half is None:
+            b = torch.bfloat16
+            self.half = Bf16Weights(
+                self.zl_t.to(b), self.zl.to(b), self.zg_t.to(b), self.zg.to(b),
+                [x.to(b) for x in self.h_t], [x.to(b) for x in self.h],
+            )  # fmt: skip
+        return self.half
+
+
+@dataclass
+class Bf16Weights:
+    """``FrozenWeights``' latent and hidden-layer weights in bfloat16, the same layouts."""
+
+    zl_t: torch.Tensor
+    zl: torch.Tensor
+    zg_t: torch.Tensor
+    zg: torch.Tensor
+    h_t: list[torch.Tensor]
+    h: list[torch.Tensor]
 
 
 def frozen_weights(field) -> FrozenWeights:
@@ -108,22 +133,64 @@ def _rowwise(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return torch.cat([row @ w for row in x.split(1)])
 
 
+def _frame_terms(w: FrozenWeights, enc: torch.Tensor) -> torch.Tensor:
+    """The per-frame terms of every layer (positional-encoding weights and biases) for the encoding
+    enc (B, T, P): (L, 1, T, W) where the batch shares its times (computed on one row, and kept for the
+    next call with the same times: a TTO's every iteration), else (L, B, T, W)."""
+    B, T, P = enc.shape
+    L, W = len(w.norm_w), w.norm_w[0].shape[0]
+    shared = B == 1 or bool((enc == enc[:1]).all())
+    rows = enc[:1] if shared else enc
+    kept = w.frames
+    if shared and kept is not None and kept[0].shape == rows.shape and torch.equal(kept[0], rows):
+        return kept[1]
+    terms = torch.addmm(w.bias, rows.reshape(-1, P), w.pe_t).view(rows.shape[0], T, L, W)
+    terms = terms.permute(2, 0, 1, 3).contiguous()
+    if shared:
+        w.frames = (rows.clone(), terms)
+    return terms
+
+
+def _hidden(pre: torch.Tensor, h: torch.Tensor, w_t: torch.Tensor) -> torch.Tensor:
+    """pre + h @ w_t (float32; ``pre`` may be overwritten): one ``addmm``, or with a bfloat16 ``w_t``
+    the product in bfloat16."""
+    if w_t.dtype == torch.bfloat16:
+        return pre.add_(torch.mm(h.to(torch.bfloat16), w_t))
+    return torch.addmm(pre, h, w_t)
+
+
+def _times(x: torch.Tensor, w_half: torch.Tensor) -> torch.Tensor:
+    """x (float32) @ w_half (bfloat16) as a bfloat16 product (float32 accumulation), float32 out."""
+    return torch.mm(x.to(torch.bfloat16), w_half).float()
+
+
 class _FrozenField(torch.autograd.Function):
-    """(encoding (B, T, P), z_l (B, Zl), z_g (B, Zg)) -> (local (B, T, J * 6), global (B, T, 6))."""
+    """(encoding (B, T, P), z_l (B, Zl), z_g (B, Zg)) -> (local (B, T, J * 6), global (B, T, 6)).
+    ``bf16``: the latent and hidden layers' products in bfloat16 (``fused.bf16_products``), the
+    positional-encoding terms, LayerNorm, ReLU and the heads in float32."""
 
     @staticmethod
-    def forward(ctx, enc, z_local, z_global, w: FrozenWeights, local_after: int, first_global: int):
+    def forward(
+        ctx, enc, z_local, z_global, w: FrozenWeights, local_after: int, first_global: int, bf16: bool
+    ):
         B, T, _ = enc.shape
         L, W = len(w.norm_w), w.norm_w[0].shape[0]
-        # Per-frame constant terms plus per-sequence latent terms of every layer: (L, B * T, W).
-        lat = _rowwise(z_local, w.zl_t).view(B, 1, L, W)
+        # Per-frame constant terms plus per-sequence latent terms of every layer: (L, B * T, W). In
+        # bfloat16 the latent terms of a batch are one product (no batch gives bfloat16 bits alone).
+        half = w.bf16() if bf16 else None
+        h_t = w.h_t if half is None else half.h_t
+        if half is None:
+            lat = _rowwise(z_local, w.zl_t).view(B, 1, L, W)
+        else:
+            lat = _times(z_local, half.zl_t).view(B, 1, L, W)
         if first_global < L:
-            lat[:, :, first_global:] += _rowwise(z_global, w.zg_t).view(B, 1, L - first_global, W)
-        pre = torch.addmm(w.bias, enc.reshape(B * T, -1), w.pe_t).view(B, T, L, W) + lat
-        pre = pre.permute(2, 0, 1, 3).reshape(L, B * T, W)
+            zg_term = _rowwise(z_global, w.zg_t) if half is None else _times(z_global, half.zg_t)
+            lat[:, :, first_global:] += zg_term.view(B, 1, L - first_global, W)
+        frame, lat = _frame_terms(w, enc), lat.view(B, L, 1, W)
         saved, h, local = [], None, None
         for k in range(L):
-            y = pre[k] if k == 0 else torch.addmm(pre[k], h, w.h_t[k - 1])
+            pre = (frame[k] + lat[:, k]).view(B * T, W)
+            y = pre if k == 0 else _hidden(pre, h, h_t[k - 1])
             out, mean, rstd = torch.native_layer_norm(y, [W], w.norm_w[k], w.norm_b[k], w.eps)
             h = torch.relu(out)
             saved += [y, mean, rstd, h]
@@ -131,12 +198,13 @@ class _FrozenField(torch.autograd.Function):
                 local = torch.addmm(w.local_b, h, w.local_t)
         glob = torch.addmm(w.global_b, h, w.global_t)
         ctx.w, ctx.shape, ctx.local_after, ctx.first_global = w, (B, T, L, W), local_after, first_global
+        ctx.half = half
         ctx.save_for_backward(*saved)
         return local.view(B, T, -1), glob.view(B, T, -1)
 
     @staticmethod
     def backward(ctx, g_local, g_global):
-        w, (B, T, L, W) = ctx.w, ctx.shape
+        w, (B, T, L, W), half = ctx.w, ctx.shape, ctx.half
         saved = ctx.saved_tensors
         g_h = None if g_global is None else g_global.reshape(B * T, -1) @ w.global_
         g_lat = saved[0].new_zeros(L, B, W)
@@ -152,22 +220,26 @@ class _FrozenField(torch.autograd.Function):
                 g_out, y, [W], mean, rstd, w.norm_w[k], w.norm_b[k], [True, False, False]
             )[0]
             torch.sum(g_y.view(B, T, W), dim=1, out=g_lat[k])
-            g_h = g_y @ w.h[k - 1] if k else None
-        g_zl = _rowwise(g_lat.permute(1, 0, 2).reshape(B, L * W), w.zl) if ctx.needs_input_grad[1] else None
-        g_zg = None
+            g_h = (g_y @ w.h[k - 1] if half is None else _times(g_y, half.h[k - 1])) if k else None
+        by_latent = _rowwise if half is None else _times
+        g_zl = g_zg = None
+        if ctx.needs_input_grad[1]:
+            g_zl = by_latent(g_lat.permute(1, 0, 2).reshape(B, L * W), w.zl if half is None else half.zl)
         if ctx.needs_input_grad[2] and ctx.first_global < L:
-            g_zg = _rowwise(g_lat[ctx.first_global :].permute(1, 0, 2).reshape(B, -1), w.zg)
-        return None, g_zl, g_zg, None, None, None
+            g_late = g_lat[ctx.first_global :].permute(1, 0, 2).reshape(B, -1)
+            g_zg = by_latent(g_late, w.zg if half is None else half.zg)
+        return None, g_zl, g_zg, None, None, None, None
 
 
 def forward(
     field, enc: torch.Tensor, z_local: torch.Tensor, z_global: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``MotionField``'s outputs (local (B, T, J, 6), global (B, T, 6)) from the positional encoding
-    (B, T, P) and latents, through the cached frozen weights; differentiable in the latents only."""
+    (B, T, P) and latents, through the cached frozen weights; differentiable in the latents only. Within
+    ``fused.bf16_products()`` the hidden layers multiply in bfloat16."""
     B, T, _ = enc.shape
     local, glob = _FrozenField.apply(
-        enc, z_local, z_global, frozen_weights(field), field.local_after, field.first_global
+        enc, z_local, z_global, frozen_weights(field), field.local_after, field.first_global, _bf16_now()
     )
     return local.view(B, T, field.num_joints, 6), glob
 

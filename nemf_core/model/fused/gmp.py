@@ -12,9 +12,13 @@ millisecond), and each block is a dozen autograd nodes. This module computes the
   convolution of the padded output gradient with the flipped, transposed kernel (im2col again), and
   GroupNorm's is its native backward.
 
+- a skeleton pooling (``ModelConfig.gmp_pool``) as a fixed (G, J) averaging matrix over the joint
+  axis, (B, J, C * T) -> (B, G, C * T); its backward is the transposed matrix;
+- an output block with a temporal kernel (``ModelConfig.gmp_out_kernel`` > 1) as its two convolutions.
+
 Used by ``GlobalMotionPredictor`` when no parameter trains, autocast is off, the input has the
-weights' dtype, and every block is stride 1 without pooling with an odd kernel (the GMP's own
-architecture). Weight copies are cached on the module and rebuilt when a parameter changes.
+weights' dtype, and every convolution is stride 1 with an odd kernel (the GMP's own architecture).
+Weight copies are cached on the module and rebuilt when a parameter changes.
 """
 
 from __future__ import annotations
@@ -176,16 +180,27 @@ def _prelu_backward(g: torch.Tensor, x: torch.Tensor, slope: torch.Tensor) -> to
     return torch.where(x > 0, g, g * slope)
 
 
+def _pool(matrix: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """Joint pooling: matrix (G, J) times x (B, J * C, T) over the joint axis -> (B, G * C, T). The
+    backward of a pooling by ``matrix`` is this with ``matrix.T``."""
+    B, _, T = x.shape
+    J = matrix.shape[1]
+    return (matrix @ x.reshape(B, J, -1)).reshape(B, -1, T)
+
+
 @dataclass
 class FrozenBlock:
-    """act(norm(conv(x))) + [shortcut_norm](shortcut(x)), as ``SkeletonResidual`` (with a normalized
-    shortcut) and ``ConvResidual`` (without) compute it at stride 1 without pooling."""
+    """act(norm(conv(x))) + [shortcut_norm](shortcut(x)), then [pooled], as ``SkeletonResidual`` (with a
+    normalized shortcut, and a pooling ``pool`` (G, J) when it has one) and ``ConvResidual`` (without)
+    compute it at stride 1."""
 
     conv: FrozenConv
     norm: FrozenNorm
     slope: torch.Tensor
     shortcut: FrozenConv
     shortcut_norm: FrozenNorm | None
+    pool: torch.Tensor | None = None
+    pool_t: torch.Tensor | None = None  # pool.T, contiguous
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple]:
         m, norm_saved = self.norm.forward(self.conv.forward(x))
@@ -194,20 +209,41 @@ class FrozenBlock:
         short_saved = None
         if self.shortcut_norm is not None:
             s, short_saved = self.shortcut_norm.forward(s)
-        return y + s, (m, norm_saved, short_saved)
+        y = y + s
+        if self.pool is not None:
+            y = _pool(self.pool, y)
+        return y, (m, norm_saved, short_saved)
 
     def backward(self, g: torch.Tensor, saved: tuple) -> torch.Tensor:
         m, norm_saved, short_saved = saved
+        if self.pool_t is not None:
+            g = _pool(self.pool_t, g)
         g_main = self.conv.backward(self.norm.backward(_prelu_backward(g, m, self.slope), norm_saved))
         g_short = g if self.shortcut_norm is None else self.shortcut_norm.backward(g, short_saved)
         return g_main + self.shortcut.backward(g_short)
 
 
 @dataclass
+class FrozenOutput:
+    """The output layer: a 1x1 convolution, or (``ConvOutput``) conv(x) + shortcut(x)."""
+
+    conv: FrozenConv
+    shortcut: FrozenConv | None = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.conv.forward(x)
+        return y if self.shortcut is None else y + self.shortcut.forward(x)
+
+    def backward(self, g: torch.Tensor) -> torch.Tensor:
+        gx = self.conv.backward(g)
+        return gx if self.shortcut is None else gx + self.shortcut.backward(g)
+
+
+@dataclass
 class FrozenGMP:
     key: tuple
     blocks: list[FrozenBlock]
-    out: FrozenConv
+    out: FrozenOutput
 
 
 def _skeleton_conv(sconv) -> FrozenConv:
@@ -223,7 +259,7 @@ def _skeleton_conv(sconv) -> FrozenConv:
 
 def frozen_gmp(gmp) -> FrozenGMP:
     """The GMP's cached ``FrozenGMP``, rebuilt if a parameter was replaced or changed in place."""
-    from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual
+    from nemf_core.model.skeleton_conv import ConvOutput, ConvResidual, SkeletonResidual
 
     key = weights_key(gmp)
     cached = getattr(gmp, "_frozen", None)
@@ -233,6 +269,7 @@ def frozen_gmp(gmp) -> FrozenGMP:
     with torch.no_grad():
         for b in gmp.blocks:
             if isinstance(b, SkeletonResidual):
+                pool = None if b.pool is None else b.pool.matrix.to(b.norm.weight.dtype).contiguous()
                 blocks.append(
                     FrozenBlock(
                         _skeleton_conv(b.conv),
@@ -240,6 +277,8 @@ def frozen_gmp(gmp) -> FrozenGMP:
                         b.act.weight.detach(),
                         _skeleton_conv(b.shortcut),
                         FrozenNorm.of(b.shortcut_norm),
+                        pool,
+                        None if pool is None else pool.T.contiguous(),
                     )
                 )
             elif isinstance(b, ConvResidual):
@@ -254,13 +293,18 @@ def frozen_gmp(gmp) -> FrozenGMP:
                 )
             else:
                 raise TypeError(f"no frozen form of {type(b).__name__}")
-        cached = FrozenGMP(key, blocks, FrozenConv.of(gmp.out))
+        if isinstance(gmp.out, ConvOutput):
+            out = FrozenOutput(FrozenConv.of(gmp.out.conv), FrozenConv.of(gmp.out.shortcut))
+        else:
+            out = FrozenOutput(FrozenConv.of(gmp.out))
+        cached = FrozenGMP(key, blocks, out)
     gmp._frozen = cached
     return cached
 
 
 class _FrozenGMPFunction(torch.autograd.Function):
-    """Normalized joint-major features (B, J * C, T) -> raw outputs (B, 4 + contacts, T)."""
+    """Normalized joint-major features (B, J * C, T) -> raw outputs (B, 4 + contacts, T) (J the input
+    skeleton's joints; pooled blocks shrink the joint count on the way)."""
 
     @staticmethod
     def forward(ctx, x, frozen: FrozenGMP):
@@ -287,24 +331,27 @@ def forward(gmp, x: torch.Tensor) -> torch.Tensor:
 
 def applies(gmp, x: torch.Tensor) -> bool:
     """Whether ``forward`` computes what the autograd path would, with its gradients: ``fused.applies``, and
-    blocks of odd kernels, stride 1, no pooling."""
-    from nemf_core.model.skeleton_conv import ConvResidual, SkeletonResidual
+    convolutions of odd kernels with "same" padding at stride 1 (pooled skeleton blocks included), and
+    a 1x1 output layer or a ``ConvOutput``."""
+    from nemf_core.model.skeleton_conv import ConvOutput, ConvResidual, SkeletonResidual
 
-    if not _applies(gmp, gmp.out.weight, x):
+    out = [gmp.out.conv, gmp.out.shortcut] if isinstance(gmp.out, ConvOutput) else [gmp.out]
+    if not isinstance(out[0], nn.Conv1d) or not _applies(gmp, out[0].weight, x):
         return False
+    if out[-1].kernel_size != (1,):
+        return False
+    convs = list(out)
     for b in gmp.blocks:
         if isinstance(b, SkeletonResidual):
-            convs = (b.conv.conv, b.shortcut.conv)
-            if b.pool is not None:
-                return False
+            convs += [b.conv.conv, b.shortcut.conv]
         elif isinstance(b, ConvResidual):
-            convs = (b.conv, b.shortcut)
             if b.pool is not None:
                 return False
+            convs += [b.conv, b.shortcut]
         else:
             return False
-        for c in convs:
-            k = c.kernel_size[0]
-            if c.stride != (1,) or k % 2 == 0 or c.padding != (k // 2,) or c.dilation != (1,):
-                return False
-    return gmp.out.kernel_size == (1,)
+    for c in convs:
+        k = c.kernel_size[0]
+        if c.stride != (1,) or k % 2 == 0 or c.padding != (k // 2,) or c.dilation != (1,):
+            return False
+    return True
