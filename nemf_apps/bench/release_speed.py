@@ -184,6 +184,7 @@ class Pairing:
     batch: int
     release_ms: list[float] = field(default_factory=list)
     ours_ms: list[float] = field(default_factory=list)
+    precision: str = "fp32"  # this project's side: float32, or bfloat16 products (``fused.bf16_products``)
 
     @property
     def ratios(self) -> list[float]:
@@ -204,7 +205,8 @@ CASE_NAMES = {"dec": "decoder only", "full": "with the GMP"}
 
 def compare(
     release: ReleaseTimer,
-    ours: Callable[[str, int, int, int], list[float]],
+    ours: Callable[[str, int, int, int], list[float]]
+    | dict[str, Callable[[str, int, int, int], list[float]]],
     cases: tuple[str, ...] = ("dec", "full"),
     batches: tuple[int, ...] = (1, 16),
     rounds: int = 5,
@@ -215,33 +217,37 @@ def compare(
     """Alternate the release's step timer and ``ours(case, batch, warm, iters)`` (seconds of each timed
     step) for every (case, batch), ``rounds`` times, printing each round's row as it comes (ms per step:
     the median of that round's ``iters`` steps, after ``warm``) and then, per (case, batch), the median
-    ratio release / ours with its quartiles. In even rounds the release goes first, in odd ones ours."""
-    pairs = {(c, b): Pairing(c, b) for c in cases for b in batches}
-    echo("| round | case | B | release ms | ours ms | release / ours |")
-    echo("|---|---|---|---|---|---|")
+    ratio release / ours with its quartiles. In even rounds the release goes first, in odd ones ours.
+    ``ours`` may be one step timer per precision (``{"fp32": ..., "bf16": ...}``): each gets its own
+    rows, all against the same release times of the round."""
+    timers = ours if isinstance(ours, dict) else {"fp32": ours}
+    pairs = {(c, b, p): Pairing(c, b, precision=p) for c in cases for b in batches for p in timers}
+    echo("| round | case | B | ours | release ms | ours ms | release / ours |")
+    echo("|---|---|---|---|---|---|---|")
     for r in range(rounds):
-        for (case, batch), pair in pairs.items():
-            sides = [
-                ("release", lambda c=case, b=batch: release.time(c, b, warm, iters)),
-                ("ours", lambda c=case, b=batch: ours(c, b, warm, iters)),
-            ]
-            got = {}
-            for name, run in sides if r % 2 == 0 else sides[::-1]:
-                got[name] = 1000 * statistics.median(run())
-            pair.release_ms.append(got["release"])
-            pair.ours_ms.append(got["ours"])
-            echo(
-                f"| {r + 1} | {CASE_NAMES[case]} | {batch} | {got['release']:.1f} | {got['ours']:.1f} "
-                f"| {got['release'] / got['ours']:.2f} |"
-            )
+        for case in cases:
+            for batch in batches:
+                sides = [("release", lambda c=case, b=batch: release.time(c, b, warm, iters))]
+                sides += [(p, lambda c=case, b=batch, t=t: t(c, b, warm, iters)) for p, t in timers.items()]
+                got = {}
+                for name, run in sides if r % 2 == 0 else sides[::-1]:
+                    got[name] = 1000 * statistics.median(run())
+                for p in timers:
+                    pair = pairs[case, batch, p]
+                    pair.release_ms.append(got["release"])
+                    pair.ours_ms.append(got[p])
+                    echo(
+                        f"| {r + 1} | {CASE_NAMES[case]} | {batch} | {p} | {got['release']:.1f} | {got[p]:.1f} "
+                        f"| {got['release'] / got[p]:.2f} |"
+                    )
     echo("")
     echo(f"median over {rounds} rounds (ratio > 1: this project is faster)")
-    echo("| case | B | release ms | ours ms | release / ours: median | quartiles |")
-    echo("|---|---|---|---|---|---|")
+    echo("| case | B | ours | release ms | ours ms | release / ours: median | quartiles |")
+    echo("|---|---|---|---|---|---|---|")
     for pair in pairs.values():
         q1, q2, q3 = pair.ratio_summary()
         echo(
-            f"| {CASE_NAMES[pair.case]} | {pair.batch} | {statistics.median(pair.release_ms):.1f} "
+            f"| {CASE_NAMES[pair.case]} | {pair.batch} | {pair.precision} | {statistics.median(pair.release_ms):.1f} "
             f"| {statistics.median(pair.ours_ms):.1f} | {q2:.2f} | {q1:.2f} - {q3:.2f} |"
         )
     return list(pairs.values())
@@ -278,9 +284,11 @@ def run_comparison(
     flops: bool = False,
     model: NeMFModel | None = None,
     echo: Callable[[str], None] = print,
+    precisions: tuple[str, ...] = ("fp32", "bf16"),
 ) -> list[Pairing]:
     """The whole comparison (module docstring) with this project's ``model`` (default: :func:`paper_model`)
-    on ``threads`` torch threads, printing as it goes."""
+    on ``threads`` torch threads, in each of ``precisions`` (``fp32``; ``bf16``: the fused paths'
+    bfloat16 products), printing as it goes."""
     from nemf_apps.bench.tto_speed import step_flops, step_seconds
 
     torch.set_num_threads(threads)
@@ -302,9 +310,12 @@ def run_comparison(
             f"{n_field / 1e6:.2f} M, GMP {n_gmp / 1e6:.2f} M parameters"
         )
         echo("")
+        timers = {
+            p: (lambda c, b, w, i, p=p: step_seconds(model, c, b, w, i, bf16=p == "bf16")) for p in precisions
+        }
         pairs = compare(
             release,
-            lambda c, b, w, i: step_seconds(model, c, b, w, i),
+            timers,
             cases,
             batches,
             rounds,

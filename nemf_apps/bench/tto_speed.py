@@ -78,11 +78,12 @@ orientation terms; ``full``: the whole TTO energy (``optimization.engine.energy`
 integration and the translation term too)."""
 
 
-def make_step(model: NeMFModel, case: str, batch: int, seed: int = 0):
+def make_step(model: NeMFModel, case: str, batch: int, seed: int = 0, bf16: bool = False):
     """One Adam step of a test-time optimization of ``batch`` clips of the model's clip length, as a
     function of no arguments returning the energy (detached): zero_grad, energy, backward, (fused) Adam
     step and StepLR (200 iterations, factor 0.7), as the released code's loop body. Targets: the decoding of random latents (the root lifted 0.9 m), the
-    start from other random latents (B, Zl), (B, Zg)."""
+    start from other random latents (B, Zl), (B, Zg). ``bf16``: TTO's bfloat16 setting (the fused
+    paths' bfloat16 products, ``fused.bf16_products``)."""
     from nemf_core.model.decoding import _field_outputs
     from nemf_core.model.field import clip_times
     from nemf_core.model.fused.terms import energy_terms, term_weights
@@ -100,7 +101,9 @@ def make_step(model: NeMFModel, case: str, batch: int, seed: int = 0):
     targets = Targets.full(R, root)
     zl = torch.randn(batch, cfg.z_local, generator=g).requires_grad_(True)
     zg = torch.randn(batch, cfg.z_global, generator=g).requires_grad_(True)
-    tto = TTOConfig(lambda_trans=1.0 if case == "full" else 0.0)
+    # bfloat16 products round a row differently at other row counts, so a bf16 batch is one measurement
+    # here (decoded together, as the release decodes its batch), not B clips each as it would be alone
+    tto = TTOConfig(lambda_trans=1.0 if case == "full" else 0.0, bf16=bf16, batch_exact=not bf16)
     opt = torch.optim.Adam([zl, zg], lr=tto.lr, fused=True)  # as ``optimize_latents``
     sched = torch.optim.lr_scheduler.StepLR(opt, 200, tto.decay)  # the release's schedule
     offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
@@ -114,7 +117,7 @@ def make_step(model: NeMFModel, case: str, batch: int, seed: int = 0):
         if case == "full":
             loss = energy(model, zl, zg, targets, tto, (G_t, P_t), weights)
         else:
-            local_R, G, _ = _field_outputs(model, zl, zg, t)
+            local_R, G, _ = _field_outputs(model, zl, zg, t, bf16)
             P = positions_from_global_rotations(G, offsets, parents)
             loss = energy_terms(
                 G,
@@ -135,9 +138,11 @@ def make_step(model: NeMFModel, case: str, batch: int, seed: int = 0):
     return step
 
 
-def step_seconds(model: NeMFModel, case: str, batch: int, warm: int = 3, iters: int = 10) -> list[float]:
+def step_seconds(
+    model: NeMFModel, case: str, batch: int, warm: int = 3, iters: int = 10, bf16: bool = False
+) -> list[float]:
     """Wall seconds of each of ``iters`` steps of :func:`make_step` after ``warm`` untimed ones."""
-    step = make_step(model, case, batch)
+    step = make_step(model, case, batch, bf16=bf16)
     times = []
     for i in range(warm + iters):
         t0 = time.perf_counter()

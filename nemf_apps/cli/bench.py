@@ -74,7 +74,11 @@ def recon(
     limit: Annotated[int | None, typer.Option(help="only the first N clips of the split")] = None,
     smoothness: Annotated[bool, typer.Option(help="also the mean joint speed at 30/60/120/240 fps")] = False,
     precisions: Annotated[
-        str, typer.Option(help="comma-separated TTO precisions, rows for each: fp32 and/or bf16 (autocast)")
+        str,
+        typer.Option(
+            help="comma-separated TTO precisions, rows for each: fp32 and/or bf16 (the fused paths' "
+            "bfloat16 products); both also compare the bf16 end results with the fp32 ones"
+        ),
     ] = "fp32",
     local_weights: Annotated[
         str,
@@ -129,10 +133,24 @@ def recon(
                     config=TTOConfig(lambda_local=w),
                 )
                 rows.append((n, p if n > 0 else "-", w if n > 0 else None, res))
+    agreement = []
+    if {"fp32", "bf16"} <= set(precision_list):
+        from nemf_apps.bench.precision import agreement_lines, recon_agreement
+
+        for n in (int(x) for x in iterations.split(",")):
+            if n > 0:
+                res = recon_agreement(model, ds, split, n, limit, TTOConfig(lambda_local=weights[0]))
+                agreement.append((f"reconstruction, {n} iterations: bf16", res["bf16"]))
+                agreement.append(
+                    (
+                        f"reconstruction, {n} iterations: fp32 from starts x(1 + 1e-6 noise)",
+                        res["fp32 perturbed"],
+                    )
+                )
     if as_json:
-        typer.echo(
-            json.dumps([{"iterations": n, "precision": p, "lambda_local": w, **r} for n, p, w, r in rows])
-        )
+        out = [{"iterations": n, "precision": p, "lambda_local": w, **r} for n, p, w, r in rows]
+        out += [{"agreement": what, **r} for what, r in agreement]
+        typer.echo(json.dumps(out))
         return
     typer.echo(
         f"reconstruction, {rows[0][3]['clips']} {split} clips of {model.clip_length} frames at {model.fps:g} fps, "
@@ -147,6 +165,10 @@ def recon(
             f"| {n} | {p} | {'-' if w is None else f'{w:g}'} | {res['rotation_deg']:.2f} | {res['position_cm']:.2f} | {res['orientation_deg']:.2f} "
             f"| {res.get('translation_cm', float('nan')):.2f} | {res['seconds']:.1f} |"
         )
+    if agreement:
+        typer.echo("")
+        for line in agreement_lines(agreement):
+            typer.echo(line)
     if smoothness:
         first = rows[0][3]
         typer.echo("| decoded at (fps) | " + " | ".join(f"{int(f)}" for f in SUPER_SAMPLING_FPS) + " |")
@@ -386,7 +408,17 @@ def inbetween(
         ),
     ] = None,
     batch_size: Annotated[int, typer.Option(min=1, help="windows optimized together")] = 64,
-    bf16: Annotated[bool, typer.Option(help="bfloat16 autocast in the TTO")] = False,
+    bf16: Annotated[
+        bool, typer.Option(help="the TTO in bfloat16 (the fused paths' bfloat16 products)")
+    ] = False,
+    precision_check: Annotated[
+        bool,
+        typer.Option(
+            "--precision-check",
+            help="also run the default NeMF in-betweening of the LAFAN1 windows in fp32 and in bf16 and "
+            "compare their end results (root orientation and position over the transition)",
+        ),
+    ] = False,
     threads: Annotated[
         int | None, typer.Option(min=1, help="torch CPU threads (1 is fastest on a busy machine)")
     ] = None,
@@ -472,6 +504,9 @@ def inbetween(
 
     methods = bench.completions(variants, batch_size, progress=report)
     rows: list[dict] = []
+    agreement: list[tuple[str, dict]] = []
+    if precision_check and ("lafan1" not in wanted or rig is not None):
+        raise typer.BadParameter("--precision-check runs on the LAFAN1 windows of the model's skeleton")
     if "lafan1" in wanted:
         windows = bench.lafan_windows(model, (m for _, m in ds.motions(split)))
         total = len(windows)
@@ -489,6 +524,12 @@ def inbetween(
             rows += bench.benchmark_lafan(model, windows, std, lafan_methods, _ints(transitions), scoring)
         except bench.TransitionError as e:
             raise typer.BadParameter(str(e), param_hint="--transitions") from None
+        if precision_check:
+            from nemf_apps.bench.precision import inbetween_agreement
+
+            log("precision check: the default in-betweening in fp32 and in bf16")
+            for n, res in inbetween_agreement(model, windows, _ints(transitions), batch_size=batch_size):
+                agreement.append((f"LAFAN1 in-betweening, transition {n}", res))
     if "nemf" in wanted:
         clips = bench.split_clips(ds, split)
         total = len(clips)
@@ -514,6 +555,47 @@ def inbetween(
         ]
     )
     for line in bench.format_tables(rows, split, setup):
+        typer.echo(line)
+    if agreement:
+        from nemf_apps.bench.precision import agreement_lines
+
+        typer.echo("")
+        for line in agreement_lines(agreement):
+            typer.echo(line)
+
+
+@app.command()
+def limits(
+    checkpoint: Annotated[
+        Path | None, typer.Option(help="checkpoint whose skeleton the SMPL rig takes its bone lengths from")
+    ] = None,
+    batches: Annotated[str, typer.Option(help="comma-separated batch sizes")] = "1,16",
+    iterations: Annotated[int, typer.Option(min=1, help="timed calls per part (median)")] = 5,
+    threads: Annotated[int, typer.Option(min=1, help="torch CPU threads")] = 1,
+) -> None:
+    """FLOPs of the parts of one paper-sized TTO step (field, GMP, whole step; fp32 and bf16) and the fraction
+    of this CPU's float32 and bfloat16 matrix-product limits, measured in the same run, that each reaches."""
+    import torch
+
+    from nemf_apps.bench.limits import limits_table, measure_parts, product_limit
+    from nemf_apps.bench.release_speed import paper_model
+    from nemf_core.model.checkpoint import load_checkpoint
+
+    torch.set_num_threads(threads)
+    try:
+        sizes = tuple(_ints(batches))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1:
+        raise typer.BadParameter("batch sizes must be positive integers", param_hint="--batches")
+    model = paper_model(like=load_checkpoint(checkpoint, parts=("prior",)).skeleton)
+    fp32, bf16 = product_limit(torch.float32), product_limit(torch.bfloat16)
+    rows = measure_parts(model, sizes, iterations)
+    typer.echo(
+        f"paper-sized networks, random weights, {model.skeleton.num_joints}-joint SMPL skeleton, "
+        f"{model.clip_length} frames; FLOPs of matrix products and convolutions, forward and backward"
+    )
+    for line in limits_table(rows, fp32, bf16):
         typer.echo(line)
 
 

@@ -30,7 +30,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from nemf_core.model.fused import applies as _applies
+from nemf_core.model.fused import bf16 as _bf16_now
 from nemf_core.model.fused import weights_key
+
+HALF = torch.bfloat16
 
 
 @dataclass
@@ -58,6 +61,21 @@ class FrozenConv:
     gather: torch.Tensor | None = None
     joint_channels: int = 0
     num_joints: int = 0
+    half: dict[str, torch.Tensor] | None = None  # bfloat16 copies of the weights, made on first use
+
+    def weights(self, bf16: bool) -> dict[str, torch.Tensor | None]:
+        """``w``, ``flip``, ``taps`` and ``columns``; for ``bf16`` their bfloat16 copies (made once), the
+        taps and columns as one matrix per group, (G, O, C * k) and (G, C, O * k), for one product."""
+        names = ("w", "flip", "taps", "columns")
+        if not bf16:
+            return {n: getattr(self, n) for n in names}
+        if self.half is None:
+            self.half = {n: None if getattr(self, n) is None else getattr(self, n).to(HALF) for n in names}
+            for n in ("taps", "columns"):
+                if self.half[n] is not None:  # (k, G, O, C) -> (G, O, C * k), row index c * k + j
+                    k, G, rows, cols = self.half[n].shape
+                    self.half[n] = self.half[n].permute(1, 2, 3, 0).reshape(G, rows, cols * k).contiguous()
+        return self.half
 
     @classmethod
     def of(
@@ -107,27 +125,75 @@ class FrozenConv:
             return (cols.transpose(-1, -2) @ weight).transpose(-1, -2)
         return weight @ cols
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def _convolve(self, weight: torch.Tensor, taps: torch.Tensor | None, x: torch.Tensor) -> torch.Tensor:
+        """The convolution's products for x (B, G, C, T) -> (B, G, O, T): ``taps`` (grouped, k > 1),
+        frame rows (ungrouped, k > 1: ``_frame_rows``), or im2col times ``weight``."""
+        if taps is not None:
+            return _tap_sum(taps, x) if taps.dtype != HALF else _grouped_product(taps, x, self.kernel)
+        if self.transposed:
+            return _frame_rows(weight[0], x, self.kernel)
+        return self._product(weight, self._im2col(x))
+
+    def forward(self, x: torch.Tensor, bf16: bool = False) -> torch.Tensor:
+        """(B, C_in, T) float32 -> (B, C_out, T) float32; ``bf16``: the products in bfloat16."""
         B, _, T = x.shape
+        w = self.weights(bf16)
+        if bf16:
+            x = x.to(HALF)
         if self.gather is not None:
             x = x.view(B, -1, self.joint_channels, T).index_select(1, self.gather)
         x = x.reshape(B, self.groups, -1, T)
-        y = self._product(self.w, self._im2col(x)) if self.taps is None else _tap_sum(self.taps, x)
-        y = y.reshape(B, -1, T)
+        y = self._convolve(w["w"], w["taps"], x).reshape(B, -1, T).float()
         return y if self.bias is None else y + self.bias[:, None]
 
-    def backward(self, g: torch.Tensor) -> torch.Tensor:
-        """Gradient of the input (B, C_in, T) from that of the output (B, G * Og, T)."""
+    def backward(self, g: torch.Tensor, bf16: bool = False) -> torch.Tensor:
+        """Gradient of the input (B, C_in, T) from that of the output (B, G * Og, T), float32 both."""
         B, _, T = g.shape
+        w = self.weights(bf16)
         g = g.reshape(B, self.groups, -1, T)
-        gx = (
-            self._product(self.flip, self._im2col(g)) if self.taps is None else _tap_sum(self.columns, g)
-        )  # (B, G, Cg, T)
+        if bf16:
+            g = g.to(HALF)
+        gx = self._convolve(w["flip"], w["columns"], g).float()  # (B, G, Cg, T)
         if self.gather is None:
             return gx.reshape(B, -1, T)
         gx = gx.reshape(B, -1, self.joint_channels, T)
         out = gx.new_zeros(B, self.num_joints, self.joint_channels, T).index_add_(1, self.gather, gx)
         return out.reshape(B, -1, T)
+
+
+def _frame_rows(weight: torch.Tensor, x: torch.Tensor, k: int) -> torch.Tensor:
+    """An ungrouped "same" convolution as one product per frame row: x (B, 1, C, T) padded and cut
+    into rows (B, T, C * k) (row index c * k + j: frame t + j - k // 2), times weight (C * k, O) ->
+    (B, 1, O, T). In float32 each clip is its own product (the bits a clip gets alone); in bfloat16 the
+    batch is one product (bfloat16 rounds a row by the row count anyway)."""
+    B, _, C, T = x.shape
+    p = k // 2
+    rows = F.pad(x[:, 0], (p, p)).unfold(-1, k, 1).permute(0, 2, 1, 3).reshape(B, T, C * k)
+    if B == 1 or x.dtype == HALF:
+        y = (rows.reshape(B * T, C * k) @ weight).view(B, T, -1)
+    else:
+        y = torch.stack([r @ weight for r in rows])
+    return y.transpose(1, 2)[:, None]
+
+
+def _grouped_product(flat: torch.Tensor, x: torch.Tensor, k: int) -> torch.Tensor:
+    """A grouped "same" convolution as one batched product: flat (G, O, C * k) (row index c * k + j),
+    x (B, G, C, T) -> (B, G, O, T), the B padded sequences laid end to end as in ``_tap_sum``."""
+    B, G, C, T = x.shape
+    p = k // 2
+    xp = F.pad(x, (p, p)).permute(1, 2, 0, 3).reshape(G, C, B * (T + 2 * p))
+    cols = xp.unfold(-1, k, 1).permute(0, 1, 3, 2).reshape(G, C * k, -1)  # (G, C, k, n): row c * k + j
+    return _ends_dropped(torch.bmm(flat, cols), B, T, p)
+
+
+def _ends_dropped(y: torch.Tensor, B: int, T: int, p: int) -> torch.Tensor:
+    """(G, O, B * (T + 2p) - 2p) outputs of sequences laid end to end -> (B, G, O, T), those that
+    straddle two sequences dropped."""
+    G = y.shape[0]
+    if B == 1:
+        return y[None]
+    y = F.pad(y, (0, 2 * p)).view(G, -1, B, T + 2 * p)[..., :T]
+    return y.permute(2, 0, 1, 3)
 
 
 def _tap_sum(taps: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -143,10 +209,7 @@ def _tap_sum(taps: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     y = torch.bmm(taps[0], xp[..., :n])
     for j in range(1, k):
         y.baddbmm_(taps[j], xp[..., j : j + n])
-    if B == 1:
-        return y[None]
-    y = F.pad(y, (0, 2 * p)).view(G, -1, B, T + 2 * p)[..., :T]
-    return y.permute(2, 0, 1, 3)
+    return _ends_dropped(y, B, T, p)
 
 
 @dataclass
@@ -202,10 +265,10 @@ class FrozenBlock:
     pool: torch.Tensor | None = None
     pool_t: torch.Tensor | None = None  # pool.T, contiguous
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple]:
-        m, norm_saved = self.norm.forward(self.conv.forward(x))
+    def forward(self, x: torch.Tensor, bf16: bool = False) -> tuple[torch.Tensor, tuple]:
+        m, norm_saved = self.norm.forward(self.conv.forward(x, bf16))
         y = F.prelu(m, self.slope)
-        s = self.shortcut.forward(x)
+        s = self.shortcut.forward(x, bf16)
         short_saved = None
         if self.shortcut_norm is not None:
             s, short_saved = self.shortcut_norm.forward(s)
@@ -214,13 +277,14 @@ class FrozenBlock:
             y = _pool(self.pool, y)
         return y, (m, norm_saved, short_saved)
 
-    def backward(self, g: torch.Tensor, saved: tuple) -> torch.Tensor:
+    def backward(self, g: torch.Tensor, saved: tuple, bf16: bool = False) -> torch.Tensor:
         m, norm_saved, short_saved = saved
         if self.pool_t is not None:
             g = _pool(self.pool_t, g)
-        g_main = self.conv.backward(self.norm.backward(_prelu_backward(g, m, self.slope), norm_saved))
+        g_norm = self.norm.backward(_prelu_backward(g, m, self.slope), norm_saved)
+        g_main = self.conv.backward(g_norm, bf16)
         g_short = g if self.shortcut_norm is None else self.shortcut_norm.backward(g, short_saved)
-        return g_main + self.shortcut.backward(g_short)
+        return g_main + self.shortcut.backward(g_short, bf16)
 
 
 @dataclass
@@ -230,13 +294,13 @@ class FrozenOutput:
     conv: FrozenConv
     shortcut: FrozenConv | None = None
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.conv.forward(x)
-        return y if self.shortcut is None else y + self.shortcut.forward(x)
+    def forward(self, x: torch.Tensor, bf16: bool = False) -> torch.Tensor:
+        y = self.conv.forward(x, bf16)
+        return y if self.shortcut is None else y + self.shortcut.forward(x, bf16)
 
-    def backward(self, g: torch.Tensor) -> torch.Tensor:
-        gx = self.conv.backward(g)
-        return gx if self.shortcut is None else gx + self.shortcut.backward(g)
+    def backward(self, g: torch.Tensor, bf16: bool = False) -> torch.Tensor:
+        gx = self.conv.backward(g, bf16)
+        return gx if self.shortcut is None else gx + self.shortcut.backward(g, bf16)
 
 
 @dataclass
@@ -304,29 +368,31 @@ def frozen_gmp(gmp) -> FrozenGMP:
 
 class _FrozenGMPFunction(torch.autograd.Function):
     """Normalized joint-major features (B, J * C, T) -> raw outputs (B, 4 + contacts, T) (J the input
-    skeleton's joints; pooled blocks shrink the joint count on the way)."""
+    skeleton's joints; pooled blocks shrink the joint count on the way). ``bf16``: the convolutions'
+    products in bfloat16 (``fused.bf16_products``); GroupNorm, PReLU and pooling stay float32."""
 
     @staticmethod
-    def forward(ctx, x, frozen: FrozenGMP):
+    def forward(ctx, x, frozen: FrozenGMP, bf16: bool):
         saved = []
         for block in frozen.blocks:
-            x, s = block.forward(x)
+            x, s = block.forward(x, bf16)
             saved.append(s)
-        ctx.frozen, ctx.saved = frozen, saved
-        return frozen.out.forward(x)
+        ctx.frozen, ctx.saved, ctx.bf16 = frozen, saved, bf16
+        return frozen.out.forward(x, bf16)
 
     @staticmethod
     def backward(ctx, g):
-        frozen = ctx.frozen
-        g = frozen.out.backward(g)
+        frozen, bf16 = ctx.frozen, ctx.bf16
+        g = frozen.out.backward(g, bf16)
         for block, saved in zip(reversed(frozen.blocks), reversed(ctx.saved)):
-            g = block.backward(g, saved)
-        return g, None
+            g = block.backward(g, saved, bf16)
+        return g, None, None
 
 
 def forward(gmp, x: torch.Tensor) -> torch.Tensor:
-    """``gmp.out(gmp.blocks(x))`` for normalized features (B, J * C, T) through the frozen path."""
-    return _FrozenGMPFunction.apply(x.contiguous(), frozen_gmp(gmp))
+    """``gmp.out(gmp.blocks(x))`` for normalized features (B, J * C, T) through the frozen path (its
+    products in bfloat16 within ``fused.bf16_products()``)."""
+    return _FrozenGMPFunction.apply(x.contiguous(), frozen_gmp(gmp), _bf16_now())
 
 
 def applies(gmp, x: torch.Tensor) -> bool:

@@ -95,11 +95,22 @@ def test_compare_alternates_the_sides_and_reports_the_ratio(release_dir):
     for p in pairs:  # release 4 ms, ours 1 ms per step and element: the ratio is 4 in every round
         assert p.ratios == pytest.approx([4.0] * 3)
     rows = [x for x in lines if re.match(r"\| \d+ \|", x)]
-    assert len(rows) == 12 and rows[0] == "| 1 | decoder only | 1 | 4.0 | 1.0 | 4.00 |"
+    assert len(rows) == 12 and rows[0] == "| 1 | decoder only | 1 | fp32 | 4.0 | 1.0 | 4.00 |"
     summary = lines[
-        lines.index("| case | B | release ms | ours ms | release / ours: median | quartiles |") + 2 :
+        lines.index("| case | B | ours | release ms | ours ms | release / ours: median | quartiles |") + 2 :
     ]
-    assert summary[3] == "| with the GMP | 2 | 16.0 | 4.0 | 4.00 | 4.00 - 4.00 |"
+    assert summary[3] == "| with the GMP | 2 | fp32 | 16.0 | 4.0 | 4.00 | 4.00 - 4.00 |"
+
+
+def test_each_precision_of_ours_gets_its_rows_against_the_same_release_times(release_dir):
+    directory, log = release_dir
+    timers = {"fp32": lambda c, b, w, i: [0.002] * i, "bf16": lambda c, b, w, i: [0.001] * i}
+    lines = []
+    with ReleaseTimer(directory, sys.executable, threads=1) as release:
+        pairs = compare(release, timers, ("dec",), (1,), rounds=2, warm=1, iters=2, echo=lines.append)
+    assert [(p.precision, p.ratios) for p in pairs] == [("fp32", [2.0, 2.0]), ("bf16", [4.0, 4.0])]
+    assert pairs[0].release_ms == pairs[1].release_ms  # one release timing per round, shared
+    assert "| dec" not in lines and "| decoder only | 1 | bf16 | 4.0 | 1.0 | 4.00 | 4.00 - 4.00 |" in lines
 
 
 def test_ratio_quartiles_over_rounds():
@@ -139,20 +150,20 @@ def test_the_command_runs_the_comparison_against_a_fake_release(release_dir, mon
     assert r.exit_code == 0, r.output
     assert "release: torch fake" in r.output and "24-joint SMPL skeleton" in r.output
     rows = re.findall(
-        r"^\| (\d) \| (decoder only|with the GMP) \| (\d) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$",
+        r"^\| (\d) \| (decoder only|with the GMP) \| (\d) \| (fp32|bf16) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$",
         r.output,
         re.M,
     )
-    assert len(rows) == 8
-    for _, case, b, rel, ours, ratio in rows:
+    assert len(rows) == 16 and {r[3] for r in rows} == {"fp32", "bf16"}  # our side in both precisions
+    for _, case, b, _, rel, ours, ratio in rows:
         assert float(rel) == pytest.approx((8 if case == "with the GMP" else 4) * int(b))
         assert float(ratio) == pytest.approx(float(rel) / float(ours), rel=0.02)
     summary = re.findall(
-        r"^\| (decoder only|with the GMP) \| (\d) \| [\d.]+ \| [\d.]+ \| ([\d.]+) \| ([\d.]+) - ([\d.]+) \|$",
+        r"^\| (decoder only|with the GMP) \| (\d) \| (?:fp32|bf16) \| [\d.]+ \| [\d.]+ \| ([\d.]+) \| ([\d.]+) - ([\d.]+) \|$",
         r.output,
         re.M,
     )
-    assert len(summary) == 4 and all(float(a) <= float(m) <= float(c) for _, _, m, a, c in summary)
+    assert len(summary) == 8 and all(float(a) <= float(m) <= float(c) for _, _, m, a, c in summary)
     assert re.search(
         r"^\| with the GMP \| 2 \| 4\.00 \| [\d.]+ \| [\d.]+ \|$", r.output, re.M
     )  # the flops table

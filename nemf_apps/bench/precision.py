@@ -1,0 +1,146 @@
+"""Where bfloat16 holds: how far a test-time optimization with the fused paths' bfloat16 products
+(``TTOConfig.bf16``, ``fused.bf16_products``) ends from the same optimization in float32.
+
+Both runs start from the same latents and targets; the figures compare their end results with each
+other, not with the ground truth: the root orientation (degrees, the geodesic angle) and the root
+position (cm), the mean over every clip and frame scored, and the largest clip's mean.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from nemf_core.rotations import geodesic_distance, quat_to_matrix
+
+
+def root_agreement(
+    a: tuple[torch.Tensor, torch.Tensor],
+    b: tuple[torch.Tensor, torch.Tensor],
+    frames: torch.Tensor | None = None,
+) -> dict[str, float]:
+    """Two results (rotations (B, T, J, 4) quaternions or (B, T, J, 3, 3) matrices, root (B, T, 3) m),
+    compared over ``frames`` (T,) bool (None: all): ``orientation_deg`` / ``orientation_deg_max`` (the
+    mean root-orientation angle, and the largest clip's mean) and ``position_cm`` /
+    ``position_cm_max`` (the same for the root position)."""
+    Ra, Rb = (_matrices(x[0][:, :, 0]) for x in (a, b))
+    angle = torch.rad2deg(geodesic_distance(Ra.double(), Rb.double(), eps=0.0))  # (B, T)
+    dist = 100 * (a[1].double() - b[1].double()).norm(dim=-1)  # (B, T)
+    if frames is not None:
+        angle, dist = angle[:, frames], dist[:, frames]
+    return {
+        "orientation_deg": float(angle.mean()),
+        "orientation_deg_max": float(angle.mean(dim=1).max()),
+        "position_cm": float(dist.mean()),
+        "position_cm_max": float(dist.mean(dim=1).max()),
+        "clips": int(angle.shape[0]),
+    }
+
+
+def _matrices(rotations: torch.Tensor) -> torch.Tensor:
+    return rotations if rotations.shape[-2:] == (3, 3) else quat_to_matrix(rotations)
+
+
+def merged(parts: list[dict[str, float]]) -> dict[str, float]:
+    """One :func:`root_agreement` of several batches (their means weighted by clips, maxima of maxima)."""
+    n = np.array([p["clips"] for p in parts], dtype=float)
+    out = {"clips": int(n.sum())}
+    for key in ("orientation_deg", "position_cm"):
+        out[key] = float(np.dot(n, [p[key] for p in parts]) / n.sum())
+        out[key + "_max"] = max(p[key + "_max"] for p in parts)
+    return out
+
+
+def agreement_lines(rows: list[tuple[str, dict[str, float]]]) -> list[str]:
+    """Markdown lines of (what, agreement) rows."""
+    lines = [
+        "against the fp32 optimization's end results (mean over clips and frames; the largest clip's mean)",
+        "| what | clips | root orientation (deg) | largest (deg) | root position (cm) | largest (cm) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for what, r in rows:
+        lines.append(
+            f"| {what} | {r['clips']} | {r['orientation_deg']:.3f} | {r['orientation_deg_max']:.3f} "
+            f"| {r['position_cm']:.3f} | {r['position_cm_max']:.3f} |"
+        )
+    return lines
+
+
+PERTURBATION = 1e-6
+"""The float32 reference's start latents scaled by 1 + this times unit normal noise: how far two float32
+optimizations end apart when their starts differ by float rounding (the chaos floor of a comparison)."""
+
+
+def recon_agreement(
+    model, dataset, split: str = "test", iterations: int = 200, limit: int | None = None, config=None,
+    batch_size: int = 32,
+) -> dict[str, dict[str, float]]:  # fmt: skip
+    """:func:`root_agreement` of reconstructions (``nemf bench recon``'s: encoder means, ``iterations``
+    of batched TTO with ``config``, default ``nemf reconstruct``'s) of a split's clips, decoded in
+    float32 with the GMP's path from each clip's true first root position: ``{"bf16": bfloat16 against
+    float32, "fp32 perturbed": float32 from starts perturbed by PERTURBATION against float32}``."""
+    from dataclasses import replace
+
+    from nemf_apps.bench.recon import true_motion
+    from nemf_core.model.decoding import decode_tensors
+    from nemf_core.optimization import Targets, optimize_latents
+    from nemf_core.tasks.reconstruct import FIT_TTO
+    from nemf_core.training.data import iterate_batches, load_clips
+
+    clips = load_clips(dataset, split)
+    if limit:
+        clips = {k: v[:limit] for k, v in clips.items()}
+    noise = torch.Generator().manual_seed(0)
+    parts: dict[str, list[dict[str, float]]] = {"bf16": [], "fp32 perturbed": []}
+    for batch in iterate_batches(clips, batch_size, drop_last=False):
+        with torch.no_grad():
+            mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
+        targets, start = Targets.full(*true_motion(model, batch)), batch["root_positions"][:, 0]
+
+        def end(z_l, z_g, bf16, targets=targets, start=start):
+            cfg = replace(config or FIT_TTO, iterations=iterations, bf16=bf16, batch_exact=False)
+            res = optimize_latents(model, targets, z_l, z_g, cfg)
+            with torch.no_grad():
+                return decode_tensors(model, res.z_local.detach(), res.z_global.detach(), start=start)
+
+        reference = end(mu_l, mu_g, False)
+        parts["bf16"].append(root_agreement(reference, end(mu_l, mu_g, True)))
+        shaken = [z * (1 + PERTURBATION * torch.randn(z.shape, generator=noise)) for z in (mu_l, mu_g)]
+        parts["fp32 perturbed"].append(root_agreement(reference, end(*shaken, False)))
+    return {k: merged(v) for k, v in parts.items()}
+
+
+def inbetween_agreement(
+    model, windows, transitions=(5, 15, 30, 45), config=None, batch_size: int = 64
+) -> list[tuple[int, dict[str, float]]]:
+    """:func:`root_agreement` over the transition frames of LAFAN1 in-betweenings (``nemf bench
+    inbetween``'s windows and masks, the model's default in-betweening from ``config``, None: its
+    ``default_config``), float32 against bfloat16, per transition length."""
+    from dataclasses import replace
+
+    from nemf_apps.bench.inbetween import CONTEXT, lafan_masks, nemf_completion, transition_frames
+    from nemf_core.tasks.inbetween import default_config
+
+    base = config or default_config(model)
+    rows = []
+    B, _, J = windows.quats.shape[:3]
+    for n in transitions:
+        T = CONTEXT + n + 1
+        quats, root = windows.quats[:, :T], windows.root[:, :T]
+        rot_mask, root_mask = lafan_masks(T, J, n, B)
+        ends = [
+            nemf_completion(model, replace(base, bf16=bf16), batch_size)(quats, root, rot_mask, root_mask)
+            for bf16 in (False, True)
+        ]
+        rows.append((n, root_agreement(*ends, transition_frames(T, n))))
+    return rows
+
+
+__all__ = [
+    "PERTURBATION",
+    "agreement_lines",
+    "inbetween_agreement",
+    "merged",
+    "recon_agreement",
+    "root_agreement",
+]
