@@ -159,6 +159,15 @@ def _hidden(pre: torch.Tensor, h: torch.Tensor, w_t: torch.Tensor) -> torch.Tens
     return torch.addmm(pre, h, w_t)
 
 
+def _latent_times(x: torch.Tensor, w_t: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """x (B, K) float32 @ w_t (K, N) in bfloat16, float32 out; ``w`` (N, K) is the same matrix stored
+    the other way round: one sequence (B = 1) multiplies it by the vector (a bfloat16 matrix-vector
+    product of the (N, K) layout ran about 3x faster here than the one-row matrix product)."""
+    if x.shape[0] == 1:
+        return torch.mv(w, x[0].to(torch.bfloat16)).float()[None]
+    return _times(x, w_t)
+
+
 def _times(x: torch.Tensor, w_half: torch.Tensor) -> torch.Tensor:
     """x (float32) @ w_half (bfloat16) as a bfloat16 product (float32 accumulation), float32 out."""
     return torch.mm(x.to(torch.bfloat16), w_half).float()
@@ -182,9 +191,11 @@ class _FrozenField(torch.autograd.Function):
         if half is None:
             lat = _rowwise(z_local, w.zl_t).view(B, 1, L, W)
         else:
-            lat = _times(z_local, half.zl_t).view(B, 1, L, W)
+            lat = _latent_times(z_local, half.zl_t, half.zl).view(B, 1, L, W)
         if first_global < L:
-            zg_term = _rowwise(z_global, w.zg_t) if half is None else _times(z_global, half.zg_t)
+            zg_term = (
+                _rowwise(z_global, w.zg_t) if half is None else _latent_times(z_global, half.zg_t, half.zg)
+            )
             lat[:, :, first_global:] += zg_term.view(B, 1, L - first_global, W)
         frame, lat = _frame_terms(w, enc), lat.view(B, L, 1, W)
         saved, h, local = [], None, None
@@ -221,13 +232,13 @@ class _FrozenField(torch.autograd.Function):
             )[0]
             torch.sum(g_y.view(B, T, W), dim=1, out=g_lat[k])
             g_h = (g_y @ w.h[k - 1] if half is None else _times(g_y, half.h[k - 1])) if k else None
-        by_latent = _rowwise if half is None else _times
         g_zl = g_zg = None
         if ctx.needs_input_grad[1]:
-            g_zl = by_latent(g_lat.permute(1, 0, 2).reshape(B, L * W), w.zl if half is None else half.zl)
+            g_all = g_lat.permute(1, 0, 2).reshape(B, L * W)
+            g_zl = _rowwise(g_all, w.zl) if half is None else _latent_times(g_all, half.zl, half.zl_t)
         if ctx.needs_input_grad[2] and ctx.first_global < L:
             g_late = g_lat[ctx.first_global :].permute(1, 0, 2).reshape(B, -1)
-            g_zg = by_latent(g_late, w.zg if half is None else half.zg)
+            g_zg = _rowwise(g_late, w.zg) if half is None else _latent_times(g_late, half.zg, half.zg_t)
         return None, g_zl, g_zg, None, None, None, None
 
 
