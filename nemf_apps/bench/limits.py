@@ -40,12 +40,24 @@ def product_limit(dtype: torch.dtype, size: int = 2048, repeats: int = 5) -> flo
     return 2 * size**3 / best / 1e9
 
 
-def flops_of(call: Callable[[], object]) -> int:
-    """FLOPs of one ``call()`` (after one uncounted call), by ``FlopCounterMode``."""
+def _inplace_baddbmm_flops(self_shape, a_shape, b_shape, *args, out_shape=None, **kwargs) -> int:
+    """FLOPs of ``y.baddbmm_(a, b)``: a (B, M, K) @ b (B, K, N), two per multiply-add."""
+    batch, m, k = a_shape
+    return 2 * batch * m * k * b_shape[-1]
+
+
+def flop_counter():
+    """A ``FlopCounterMode`` that also counts in-place batched products (``baddbmm_``, which the
+    fused GMP's grouped float32 convolutions use and torch's counter leaves out)."""
     from torch.utils.flop_counter import FlopCounterMode
 
+    return FlopCounterMode(display=False, custom_mapping={torch.ops.aten.baddbmm_: _inplace_baddbmm_flops})
+
+
+def flops_of(call: Callable[[], object]) -> int:
+    """FLOPs of one ``call()`` (after one uncounted call), by :func:`flop_counter`."""
     call()
-    with FlopCounterMode(display=False) as counter:
+    with flop_counter() as counter:
         call()
     return int(counter.get_total_flops())
 

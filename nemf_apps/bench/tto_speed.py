@@ -153,15 +153,11 @@ def step_seconds(
 
 
 def step_flops(model: NeMFModel, case: str, batch: int) -> int:
-    """Floating-point operations of one step of :func:`make_step` (``FlopCounterMode``: the matrix
+    """Floating-point operations of one step of :func:`make_step` (``limits.flop_counter``: the matrix
     products and convolutions, forward and backward; elementwise work is not counted)."""
-    from torch.utils.flop_counter import FlopCounterMode
+    from nemf_apps.bench.limits import flops_of
 
-    step = make_step(model, case, batch)
-    step()
-    with FlopCounterMode(display=False) as counter:
-        step()
-    return int(counter.get_total_flops())
+    return flops_of(make_step(model, case, batch))
 
 
 @contextmanager

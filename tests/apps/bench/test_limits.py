@@ -41,3 +41,8 @@ def test_the_command_prints_the_limits_and_the_table(monkeypatch):
     result = CliRunner().invoke(cli, ["bench", "limits", "--batches", "1", "--iterations", "1"])
     assert result.exit_code == 0, result.output
     assert "matrix-product limits" in result.output and "| step | 1 | bf16 |" in result.output
+
+
+def test_in_place_batched_products_are_counted_too():
+    a, b, y = torch.randn(2, 3, 4), torch.randn(2, 4, 5), torch.zeros(2, 3, 5)
+    assert flops_of(lambda: y.baddbmm_(a, b)) == 2 * 2 * 3 * 4 * 5

@@ -157,7 +157,8 @@ def test_the_command_runs_the_comparison_against_a_fake_release(release_dir, mon
     assert len(rows) == 16 and {r[3] for r in rows} == {"fp32", "bf16"}  # our side in both precisions
     for _, case, b, _, rel, ours, ratio in rows:
         assert float(rel) == pytest.approx((8 if case == "with the GMP" else 4) * int(b))
-        assert float(ratio) == pytest.approx(float(rel) / float(ours), rel=0.02)
+        # the ms are printed to 0.1: the printed ratio agrees with them within that rounding
+        assert float(ratio) == pytest.approx(float(rel) / float(ours), rel=0.02 + 0.06 / float(ours))
     summary = re.findall(
         r"^\| (decoder only|with the GMP) \| (\d) \| (?:fp32|bf16) \| [\d.]+ \| [\d.]+ \| ([\d.]+) \| ([\d.]+) - ([\d.]+) \|$",
         r.output,
