@@ -184,7 +184,13 @@ def test_train_all_bundles_a_usable_checkpoint_and_bench_recon_reads_it(tiny_dat
     assert result.exit_code == 0, result.output
     import json
 
-    rows = json.loads(result.output.strip().splitlines()[-1])
+    out = json.loads(result.output.strip().splitlines()[-1])
+    rows = [r for r in out if "agreement" not in r]
+    agreement = [r["agreement"] for r in out if "agreement" in r]  # fp32 and bf16 both asked for
+    assert agreement == [
+        "reconstruction, 2 iterations: bf16",
+        "reconstruction, 2 iterations: fp32 from starts x(1 + 1e-6 noise)",
+    ]
     assert [(r["iterations"], r["precision"], r["lambda_local"]) for r in rows] == [
         (0, "-", None),
         (2, "fp32", 0),
