@@ -79,12 +79,8 @@ def recon_agreement(
     of batched TTO with ``config``, default ``nemf reconstruct``'s) of a split's clips, decoded in
     float32 with the GMP's path from each clip's true first root position: ``{"bf16": bfloat16 against
     float32, "fp32 perturbed": float32 from starts perturbed by PERTURBATION against float32}``."""
-    from dataclasses import replace
-
-    from nemf_apps.bench.recon import true_motion
+    from nemf_apps.bench.recon import latents
     from nemf_core.model.decoding import decode_tensors
-    from nemf_core.optimization import Targets, optimize_latents
-    from nemf_core.tasks.reconstruct import FIT_TTO
     from nemf_core.training.data import iterate_batches, load_clips
 
     clips = load_clips(dataset, split)
@@ -93,20 +89,18 @@ def recon_agreement(
     noise = torch.Generator().manual_seed(0)
     parts: dict[str, list[dict[str, float]]] = {"bf16": [], "fp32 perturbed": []}
     for batch in iterate_batches(clips, batch_size, drop_last=False):
-        with torch.no_grad():
-            mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
-        targets, start = Targets.full(*true_motion(model, batch)), batch["root_positions"][:, 0]
+        start = batch["root_positions"][:, 0]
 
-        def end(z_l, z_g, bf16, targets=targets, start=start):
-            cfg = replace(config or FIT_TTO, iterations=iterations, bf16=bf16, batch_exact=False)
-            res = optimize_latents(model, targets, z_l, z_g, cfg)
+        def end(bf16=False, latent_start=None, batch=batch, start=start):
+            z_l, z_g = latents(model, batch, iterations, bf16, config, latent_start)
             with torch.no_grad():
-                return decode_tensors(model, res.z_local.detach(), res.z_global.detach(), start=start)
+                return decode_tensors(model, z_l.detach(), z_g.detach(), start=start)
 
-        reference = end(mu_l, mu_g, False)
-        parts["bf16"].append(root_agreement(reference, end(mu_l, mu_g, True)))
-        shaken = [z * (1 + PERTURBATION * torch.randn(z.shape, generator=noise)) for z in (mu_l, mu_g)]
-        parts["fp32 perturbed"].append(root_agreement(reference, end(*shaken, False)))
+        means = latents(model, batch)
+        reference = end()
+        parts["bf16"].append(root_agreement(reference, end(bf16=True)))
+        shaken = tuple(z * (1 + PERTURBATION * torch.randn(z.shape, generator=noise)) for z in means)
+        parts["fp32 perturbed"].append(root_agreement(reference, end(latent_start=shaken)))
     return {k: merged(v) for k, v in parts.items()}
 
 

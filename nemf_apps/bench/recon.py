@@ -34,13 +34,21 @@ def true_motion(model: NeMFModel, batch: dict[str, torch.Tensor]) -> tuple[torch
 
 
 def latents(
-    model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False, config=None
+    model: NeMFModel,
+    batch: dict[str, torch.Tensor],
+    iterations: int = 0,
+    bf16: bool = False,
+    config=None,
+    start: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Encoder means of the clips, refined by ``iterations`` of batched test-time optimization (in
-    bfloat16 autocast with ``bf16``; other settings from ``config``, a TTOConfig, by default those of
-    ``nemf reconstruct``)."""
-    with torch.no_grad():
-        mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
+    """Encoder means of the clips (or ``start``, latents (B, Zl), (B, Zg)), refined by ``iterations`` of
+    batched test-time optimization (with ``bf16``, TTO's bfloat16 setting; other settings from
+    ``config``, a TTOConfig, by default those of ``nemf reconstruct``)."""
+    if start is None:
+        with torch.no_grad():
+            mu_l, _, mu_g, _ = model.prior.encode(batch["local"], batch["root_orientation"])
+    else:
+        mu_l, mu_g = start
     if iterations == 0:
         return mu_l, mu_g
     from dataclasses import replace
@@ -73,7 +81,7 @@ def reconstruction_errors(
     model: NeMFModel, batch: dict[str, torch.Tensor], iterations: int = 0, bf16: bool = False, config=None
 ) -> dict[str, torch.Tensor]:
     """Per-clip errors (B,) of a reconstruction: encoder means, refined by ``iterations`` of TTO (bf16
-    autocast with ``bf16``; the errors are measured in float32).
+    products with ``bf16``, TTO's bfloat16 setting; the errors are measured in float32).
 
     rotation: mean geodesic (deg) of local rotations of non-root joints; position: mean distance (cm) of
     root-relative joint positions; orientation: root orientation geodesic (deg); translation: mean root
@@ -128,7 +136,7 @@ def benchmark_reconstruction(
 ) -> dict[str, float]:
     """Mean of each error over the full clips of a split (the first ``limit``), the clip count and the
     wall seconds it took; with ``smoothness``, the mean joint speed (cm/s) of the same latents decoded at
-    30/60/120/240 fps. ``bf16`` runs the TTO in bfloat16 autocast; ``config`` (a TTOConfig) sets the
+    30/60/120/240 fps. ``bf16`` runs the TTO with bfloat16 products (``TTOConfig.bf16``); ``config`` (a TTOConfig) sets the
     other TTO settings (energy weights)."""
     import time
 

@@ -182,7 +182,7 @@ def inbetween_seconds(
     """Wall seconds of whole in-betweening calls (``inbetween_tensors``) of ``batch`` windows of
     ``frames`` frames, sampled motions keyed LAFAN1-style: full poses on the first ``context`` frames
     and the last, optimized together, with the model's in-betweening settings
-    (``tasks.inbetween.default_config``; ``iterations`` None: its count). Runs fp32 and, with ``bf16``, bfloat16 autocast, and with
+    (``tasks.inbetween.default_config``; ``iterations`` None: its count). Runs fp32 and, with ``bf16``, TTO's bfloat16 setting, and with
     ``autograd_reference`` fp32 through ``autograd_paths``, alternating, ``repeats`` times each; returns
     the medians (``fp32_s``, ``bf16_s``, ``autograd_s``), the mean root distance (m) of the bf16 result
     from the fp32 one, and the largest root distance (m) of the autograd-path result from it."""

@@ -260,12 +260,7 @@ def speed(
     if against_release is not None:
         from nemf_apps.bench.release_speed import ReleaseError, paper_model, run_comparison
 
-        try:
-            sizes = tuple(_ints(batches))
-        except ValueError:
-            sizes = ()
-        if not sizes or min(sizes) < 1:
-            raise typer.BadParameter("batch sizes must be positive integers", param_hint="--batches")
+        sizes = _batch_sizes(batches)
         try:
             run_comparison(
                 against_release,
@@ -362,6 +357,17 @@ def speed(
 
 def _ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x.strip()]
+
+
+def _batch_sizes(text: str) -> tuple[int, ...]:
+    """``--batches``: comma-separated positive integers; typer.BadParameter otherwise."""
+    try:
+        sizes = tuple(_ints(text))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1:
+        raise typer.BadParameter("batch sizes must be positive integers", param_hint="--batches")
+    return sizes
 
 
 def _method_specs(texts: list[str] | None) -> list:
@@ -582,12 +588,7 @@ def limits(
     from nemf_core.model.checkpoint import load_checkpoint
 
     torch.set_num_threads(threads)
-    try:
-        sizes = tuple(_ints(batches))
-    except ValueError:
-        sizes = ()
-    if not sizes or min(sizes) < 1:
-        raise typer.BadParameter("batch sizes must be positive integers", param_hint="--batches")
+    sizes = _batch_sizes(batches)
     model = paper_model(like=load_checkpoint(checkpoint, parts=("prior",)).skeleton)
     fp32, bf16 = product_limit(torch.float32), product_limit(torch.bfloat16)
     rows = measure_parts(model, sizes, iterations)

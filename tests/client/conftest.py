@@ -4,91 +4,24 @@ clients of it, and inputs on the tiny model's skeleton as files, text and dicts.
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
-
-import httpx
 import pytest
 
 from nemf_client import Client, RetryPolicy
 from nemf_core.io import bvh, json_motion
 from nemf_core.motion.ops import drop_root
 from tests.data.corpus import walker
+from tests.serve_process import ServeProcess
 from tests.service.conftest import motion_doc
 
 API_KEY = "client-test-key"
-READY_TIMEOUT_S = 90.0
 FAST_RETRY = RetryPolicy(attempts=200, max_wait_s=0.1, backoff_s=0.05)
 """Retries as the default policy makes them, their waits cut to 0.1 s (the queue's Retry-After is 5 s)."""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """``nemf serve`` in its own process group; its output in ``log_path``."""
-
-    def __init__(self, checkpoint: Path, workdir: Path, env: dict[str, str]):
-        self.port, self.log_path = free_port(), workdir / "server.log"
-        self.url = f"http://127.0.0.1:{self.port}"
-        full_env = {
-            **os.environ,
-            "NEMF_CHECKPOINT": str(checkpoint),
-            "NEMF_DATABASE": str(workdir / "jobs.sqlite3"),
-            "NEMF_WORKERS": "1",
-            "NEMF_THREADS_PER_WORKER": "1",
-            "NEMF_PORT": str(self.port),
-            "NEMF_HOST": "127.0.0.1",
-            "HOME": str(workdir),
-            **env,
-        }
-        with open(self.log_path, "wb") as log:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "nemf_apps", "serve"],
-                env=full_env,
-                cwd=workdir,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
-
-    def log(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def wait_ready(self) -> None:
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while True:
-            assert self.proc.poll() is None, f"the server exited:\n{self.log()[-3000:]}"
-            try:
-                if httpx.get(f"{self.url}/health/ready", timeout=5).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, (
-                f"server not ready in {READY_TIMEOUT_S} s:\n{self.log()[-3000:]}"
-            )
-            time.sleep(0.1)
-
-    def close(self) -> None:
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        self.proc.wait(timeout=30)
 
 
 @pytest.fixture(scope="session")
 def server(tiny_checkpoint, tmp_path_factory):
     """The one server of the client tests: API key ``API_KEY``, queue limit 1 (NEMF_QUEUE_LIMIT)."""
-    s = Server(
+    s = ServeProcess(
         tiny_checkpoint,
         tmp_path_factory.mktemp("client-server"),
         {"NEMF_API_KEY": API_KEY, "NEMF_QUEUE_LIMIT": "1", "NEMF_DRAIN_TIMEOUT_S": "1"},

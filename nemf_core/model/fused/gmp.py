@@ -42,12 +42,14 @@ class FrozenConv:
 
     ``gather`` (optional): the input is first regrouped as x.view(B, J, Ci, T)[:, gather] (B, G * N, Ci,
     T), each group reading N joints (a skeleton convolution; padding neighbours point at joint 0 with
-    zero weights). Ungrouped or kernel-1 convolutions multiply an im2col copy: ``w`` (G, Og, Cg * k) in
-    the forward, ``flip`` (G, Cg, Og * k) (flipped in time, transposed) for the input gradient, both
-    stored transposed when ``transposed`` (the (T, K) @ (K, O) orientation, which MKL runs faster for
-    ungrouped products). Grouped ones with k > 1 sum one product per tap, ``taps`` (k, G, Og, Cg), over
-    shifted views of the padded input, and the input gradient likewise with ``columns`` (k, G, Cg, Og),
-    the taps flipped in time and transposed: at these sizes that beats an im2col copy.
+    zero weights). Kernel-1 convolutions multiply the input by ``w`` (G, Og, Cg) forward and ``flip``
+    (G, Cg, Og) for the input gradient. Ungrouped ones with k > 1 (``transposed``) multiply the padded
+    input cut into frame rows (``_frame_rows``, (T, Cg * k)) by ``w`` stored as (1, Cg * k, Og), and the
+    gradient likewise by ``flip`` (flipped in time, transposed), (1, Og * k, Cg). Grouped ones with k > 1
+    sum one product per tap, ``taps`` (k, G, Og, Cg), over shifted views of the padded input, and the input
+    gradient likewise with ``columns`` (k, G, Cg, Og), the taps flipped in time and transposed: at these
+    sizes that beats an im2col copy in float32 (in bfloat16 one grouped im2col product, ``_grouped_product``,
+    keeps a single rounding).
     """
 
     groups: int
@@ -111,28 +113,14 @@ class FrozenConv:
         fc.w, fc.flip = w.contiguous(), flip.contiguous()
         return fc
 
-    def _im2col(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, G, C, T) -> (B, G, C * k, T): row c * k + j holds the padded input shifted by tap j."""
-        if self.kernel == 1:
-            return x
-        B, G, C, T = x.shape
-        p = self.kernel // 2
-        return F.pad(x, (p, p)).unfold(-1, T, 1).reshape(B, G, C * self.kernel, T)
-
-    def _product(self, weight: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
-        """weight (G, O, K) (or (G, K, O) transposed) times columns (B, G, K, T) -> (B, G, O, T)."""
-        if self.transposed:
-            return (cols.transpose(-1, -2) @ weight).transpose(-1, -2)
-        return weight @ cols
-
     def _convolve(self, weight: torch.Tensor, taps: torch.Tensor | None, x: torch.Tensor) -> torch.Tensor:
         """The convolution's products for x (B, G, C, T) -> (B, G, O, T): ``taps`` (grouped, k > 1),
-        frame rows (ungrouped, k > 1: ``_frame_rows``), or im2col times ``weight``."""
+        frame rows (ungrouped, k > 1: ``_frame_rows``), or ``weight`` times the input (k = 1)."""
         if taps is not None:
             return _tap_sum(taps, x) if taps.dtype != HALF else _grouped_product(taps, x, self.kernel)
         if self.transposed:
             return _frame_rows(weight[0], x, self.kernel)
-        return self._product(weight, self._im2col(x))
+        return weight @ x
 
     def forward(self, x: torch.Tensor, bf16: bool = False) -> torch.Tensor:
         """(B, C_in, T) float32 -> (B, C_out, T) float32; ``bf16``: the products in bfloat16."""
