@@ -106,27 +106,37 @@ def recon_agreement(
 
 def inbetween_agreement(
     model, windows, transitions=(5, 15, 30, 45), config=None, batch_size: int = 64
-) -> list[tuple[int, dict[str, float]]]:
+) -> list[tuple[str, int, dict[str, float]]]:
     """:func:`root_agreement` over the transition frames of LAFAN1 in-betweenings (``nemf bench
     inbetween``'s windows and masks, the model's default in-betweening from ``config``, None: its
-    ``default_config``), float32 against bfloat16, per transition length."""
+    ``default_config``), per transition length: ``("bf16", n, ...)`` bfloat16 against float32, and
+    ``("fp32 perturbed", n, ...)`` float32 on inputs whose rotations and root positions are scaled by
+    1 + PERTURBATION times unit normal noise, against float32 on the inputs as they are (the chaos
+    floor: how far two float32 in-betweenings end apart when their inputs differ by float rounding)."""
     from dataclasses import replace
 
     from nemf_apps.bench.inbetween import CONTEXT, lafan_masks, nemf_completion, transition_frames
     from nemf_core.tasks.inbetween import default_config
 
     base = config or default_config(model)
+    noise = torch.Generator().manual_seed(0)
     rows = []
     B, _, J = windows.quats.shape[:3]
     for n in transitions:
         T = CONTEXT + n + 1
         quats, root = windows.quats[:, :T], windows.root[:, :T]
         rot_mask, root_mask = lafan_masks(T, J, n, B)
-        ends = [
-            nemf_completion(model, replace(base, bf16=bf16), batch_size)(quats, root, rot_mask, root_mask)
-            for bf16 in (False, True)
+        fp32, bf16 = (nemf_completion(model, replace(base, bf16=b), batch_size) for b in (False, True))
+        reference = fp32(quats, root, rot_mask, root_mask)
+        frames = transition_frames(T, n)
+        rows.append(("bf16", n, root_agreement(reference, bf16(quats, root, rot_mask, root_mask), frames)))
+        shaken = [
+            x * (1 + PERTURBATION * torch.randn(x.shape, generator=noise, dtype=x.dtype))
+            for x in (quats, root)
         ]
-        rows.append((n, root_agreement(*ends, transition_frames(T, n))))
+        rows.append(
+            ("fp32 perturbed", n, root_agreement(reference, fp32(*shaken, rot_mask, root_mask), frames))
+        )
     return rows
 
 

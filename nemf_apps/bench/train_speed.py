@@ -13,20 +13,21 @@ from nemf_core.data.dataset import DatasetFolder
 from nemf_core.model.checkpoint import build_networks
 from nemf_core.model.config import TrainConfig, model_config
 from nemf_core.training.data import load_clips
-from nemf_core.training.trainer import Run, _Step, _weighted_total
+from nemf_core.training.trainer import Run, _Step, _weighted_total, training_optimizer
 
 
 def measure_training_speed(
     dataset: DatasetFolder, config: str, kind: str, bf16: bool, steps: int = 5, batch_size: int = 16
 ) -> dict:
-    """Median seconds per training step (forward, losses, backward, Adam) on real training clips."""
+    """Median seconds per training step (forward, losses, backward, the trainer's Adam) on real
+    training clips."""
     torch.manual_seed(0)
     cfg = model_config(config)
     _, prior, gmp = build_networks(cfg, dataset.skeleton, dataset.profile, dataset.stats)
     module = prior if kind == "prior" else gmp
     tcfg = replace(TrainConfig(), bf16=bf16)
     step = _Step(Run(kind, dataset.path, dataset.path, cfg, tcfg), dataset, module)
-    opt = torch.optim.Adam(module.parameters(), lr=1e-4)
+    opt = training_optimizer(module, tcfg)
     clips = load_clips(dataset, "train")
     batch = {k: v[:batch_size] for k, v in clips.items()}
     times = []

@@ -1,12 +1,11 @@
 """Test-time optimization speed: seconds per iteration at batch 1 and one clip (docs/benchmarks.md section 6).
 
-"decoder" times the field and the pose terms only; "with GMP" adds the global motion predictor and the
-translation term, as every task's energy does. Paper-sized networks are timed with random weights (speed
-does not depend on training).
-
 ``make_step`` / ``step_seconds`` / ``step_flops``: one Adam step at any batch size, in the two cases of the
 released code's step timer (``dec``: the field, rotations and kinematics with the rotation, position and
-orientation terms; ``full``: the whole TTO energy), for ``release_speed``'s side-by-side comparison.
+orientation terms; ``full``: the whole TTO energy, with the global motion predictor and the translation
+term), for ``release_speed``'s side-by-side comparison and, at batch 1, ``seconds_per_iteration``
+("decoder" and "with GMP" of ``nemf bench speed``). Paper-sized networks are timed with random weights
+(speed does not depend on training).
 """
 
 from __future__ import annotations
@@ -17,6 +16,7 @@ from contextlib import contextmanager, nullcontext
 from dataclasses import replace
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from nemf_core.model import fused
 from nemf_core.model.checkpoint import NeMFModel, build_networks
@@ -24,7 +24,6 @@ from nemf_core.model.config import ModelConfig
 from nemf_core.model.decoding import decode_tensors
 from nemf_core.optimization import Targets, TTOConfig
 from nemf_core.optimization.engine import energy
-from nemf_core.rotations import geodesic_distance, sixd_to_matrix
 from nemf_core.tasks.sample import sample_latents
 
 
@@ -35,41 +34,6 @@ def model_with_config(base: NeMFModel, config: ModelConfig) -> NeMFModel:
     for m in (prior, gmp):
         m.eval().requires_grad_(False)
     return NeMFModel(config, base.skeleton, base.profile, normalizer, prior, gmp, base.metadata)
-
-
-def _decoder_energy(model: NeMFModel, z_l, z_g, targets: Targets, bf16: bool) -> torch.Tensor:
-    offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        rot6, root6 = model.prior.decode(z_l, z_g)
-    G = sixd_to_matrix(rot6.float())
-    G_t, _ = targets.pelvis_frame(offsets, model.skeleton.parents)
-    return (
-        geodesic_distance(G[..., 1:, :, :], G_t[..., 1:, :, :]).mean()
-        + geodesic_distance(sixd_to_matrix(root6.float()), targets.local_rotmats[..., 0, :, :]).mean()
-    )
-
-
-def seconds_per_iteration(model: NeMFModel, with_gmp: bool, bf16: bool, iterations: int = 10) -> float:
-    """Median seconds of one Adam iteration (energy, backward, step) on latents of batch 1."""
-    z_l, z_g = sample_latents(model, 2, seed=0)
-    with torch.no_grad():
-        R, root = decode_tensors(model, z_l[:1], z_g[:1])
-    targets = Targets.full(R, root)
-    zl, zg = z_l[1:].clone().requires_grad_(True), z_g[1:].clone().requires_grad_(True)
-    opt = torch.optim.Adam([zl, zg], lr=0.1)
-    cfg = TTOConfig(bf16=bf16)
-    times = []
-    for i in range(iterations + 1):
-        t0 = time.perf_counter()
-        loss = (
-            energy(model, zl, zg, targets, cfg) if with_gmp else _decoder_energy(model, zl, zg, targets, bf16)
-        )
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if i:
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 STEP_CASES = ("dec", "full")
@@ -152,6 +116,13 @@ def step_seconds(
     return times
 
 
+def seconds_per_iteration(model: NeMFModel, with_gmp: bool, bf16: bool, iterations: int = 10) -> float:
+    """Median seconds of one step of :func:`make_step` at batch 1 (case ``full`` with the GMP, else
+    ``dec``) over ``iterations`` steps after one untimed; ``bf16``: TTO's bfloat16 setting."""
+    case = "full" if with_gmp else "dec"
+    return statistics.median(step_seconds(model, case, 1, warm=1, iters=iterations, bf16=bf16))
+
+
 def step_flops(model: NeMFModel, case: str, batch: int) -> int:
     """Floating-point operations of one step of :func:`make_step` (``limits.flop_counter``: the matrix
     products and convolutions, forward and backward; elementwise work is not counted)."""
@@ -186,21 +157,11 @@ def inbetween_seconds(
     ``autograd_reference`` fp32 through ``autograd_paths``, alternating, ``repeats`` times each; returns
     the medians (``fp32_s``, ``bf16_s``, ``autograd_s``), the mean root distance (m) of the bf16 result
     from the fp32 one, and the largest root distance (m) of the autograd-path result from it."""
-    from nemf_core.rotations import matrix_to_quat
     from nemf_core.tasks.inbetween import default_config, inbetween_tensors
 
     base = default_config(model)
     iterations = base.iterations if iterations is None else iterations
-
-    z_l, z_g = sample_latents(model, batch, seed=seed)
-    with torch.no_grad():
-        R, root = decode_tensors(model, z_l, z_g, frames=frames)
-    quats, root = matrix_to_quat(R).double(), root.double()
-    observed = torch.zeros(batch, frames, dtype=torch.bool)
-    observed[:, :context] = True
-    observed[:, -1] = True
-    rot_mask = observed[:, :, None].expand(batch, frames, model.skeleton.num_joints)
-    root_mask = observed
+    quats, root, rot_mask, root_mask = _inbetween_problem(model, frames, context, batch, seed)
     modes = ["fp32"] + (["bf16"] if bf16 else []) + (["autograd"] if autograd_reference else [])
     times: dict[str, list[float]] = {m: [] for m in modes}
     results = {}
@@ -224,6 +185,77 @@ def inbetween_seconds(
             (results["autograd"][1] - results["fp32"][1]).norm(dim=-1).max()
         )
     return out
+
+
+def _inbetween_problem(model: NeMFModel, frames: int, context: int, batch: int, seed: int):
+    """In-betweening inputs of ``batch`` sampled motions of ``frames`` frames keyed LAFAN1-style (full
+    poses on the first ``context`` frames and the last): (quats (B, T, J, 4), root (B, T, 3), rotation
+    mask (B, T, J), root mask (B, T)), float64 values."""
+    from nemf_core.rotations import matrix_to_quat
+
+    z_l, z_g = sample_latents(model, batch, seed=seed)
+    with torch.no_grad():
+        R, root = decode_tensors(model, z_l, z_g, frames=frames)
+    observed = torch.zeros(batch, frames, dtype=torch.bool)
+    observed[:, :context] = True
+    observed[:, -1] = True
+    rot_mask = observed[:, :, None].expand(batch, frames, model.skeleton.num_joints)
+    return matrix_to_quat(R).double(), root.double(), rot_mask, observed
+
+
+class _OperatorCount(TorchDispatchMode):
+    """Counts the ATen operators that reach their kernels while active (``calls``): those called from
+    Python, from autograd nodes and from composite operators' decompositions, views included."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.calls += 1
+        return func(*args, **(kwargs or {}))
+
+
+def iteration_anatomy(model: NeMFModel, frames: int = 41, context: int = 10, iterations: int = 20) -> dict:
+    """What one float32 iteration of a batch-1 in-betweening (``inbetween_seconds``' problem, the
+    model's in-betweening settings) is made of: ``mflop`` (matrix products and convolutions, forward and
+    backward, ``limits.flop_counter``), ``operator_calls`` (ATen operators that reach their kernels, views
+    included, forward and backward: :class:`_OperatorCount`), ``ms`` (the median wall time of an
+    iteration: energy, backward, Adam), and ``fp32_limit_gflops`` (``limits.product_limit`` in this
+    run) with ``products_ms_at_limit``, the time the products would take at that limit."""
+    from nemf_apps.bench.limits import flops_of, median_seconds, product_limit
+    from nemf_core.model.fused.terms import term_weights
+    from nemf_core.rotations import quat_to_matrix
+    from nemf_core.tasks.inbetween import default_config
+
+    cfg = default_config(model)
+    quats, root, rot_mask, root_mask = _inbetween_problem(model, frames, context, 1, seed=0)
+    targets = Targets(quat_to_matrix(quats).float(), root.float(), rot_mask.float(), root_mask.float())
+    kin = targets.pelvis_frame(
+        torch.as_tensor(model.skeleton.offsets, dtype=torch.float32), model.skeleton.parents
+    )
+    weights = term_weights(targets, cfg, clip_mean=False)
+    z_l, z_g = (z.clone().requires_grad_(True) for z in sample_latents(model, 1, seed=1))
+    opt = torch.optim.Adam([z_l, z_g], lr=cfg.lr, fused=True)
+
+    def step() -> None:
+        total = energy(model, z_l, z_g, targets, cfg, kin, weights)
+        opt.zero_grad(set_to_none=True)
+        total.backward()
+        opt.step()
+
+    flops = flops_of(step)
+    with _OperatorCount() as count:
+        step()
+    limit = product_limit(torch.float32)
+    return {
+        "frames": frames,
+        "mflop": flops / 1e6,
+        "operator_calls": count.calls,
+        "ms": 1000 * median_seconds(step, iterations),
+        "fp32_limit_gflops": limit,
+        "products_ms_at_limit": flops / limit / 1e6,
+    }
 
 
 def part_seconds(model: NeMFModel, frames: int = 41, iterations: int = 20) -> dict[str, float]:
@@ -273,6 +305,7 @@ def part_seconds(model: NeMFModel, frames: int = 41, iterations: int = 20) -> di
 __all__ = [
     "autograd_paths",
     "inbetween_seconds",
+    "iteration_anatomy",
     "model_with_config",
     "part_seconds",
     "make_step",

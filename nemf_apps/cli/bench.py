@@ -353,6 +353,14 @@ def speed(
                 f"| {b} | {r['fp32_s']:.2f} | {r['bf16_s']:.2f} | x{r['fp32_s'] / r['bf16_s']:.2f} | {r['fp32_s'] / b:.2f} "
                 f"| {100 * r['bf16_vs_fp32_root_m']:.2f} |" + ref
             )
+        from nemf_apps.bench.tto_speed import iteration_anatomy
+
+        a = iteration_anatomy(base, inbetween_frames)
+        typer.echo(
+            f"\none fp32 iteration of it at batch 1: {a['ms']:.1f} ms (median of 20); {a['mflop']:.0f} MFLOP of "
+            f"matrix products, {a['products_ms_at_limit']:.1f} ms at this run's float32 limit of "
+            f"{a['fp32_limit_gflops']:.0f} GFLOP/s; {a['operator_calls']} operator calls"
+        )
 
 
 def _ints(text: str) -> list[int]:
@@ -533,9 +541,13 @@ def inbetween(
         if precision_check:
             from nemf_apps.bench.precision import inbetween_agreement
 
-            log("precision check: the default in-betweening in fp32 and in bf16")
-            for n, res in inbetween_agreement(model, windows, _ints(transitions), batch_size=batch_size):
-                agreement.append((f"LAFAN1 in-betweening, transition {n}", res))
+            log(
+                "precision check: the default in-betweening in fp32 and in bf16, and fp32 on perturbed inputs"
+            )
+            for what, n, res in inbetween_agreement(
+                model, windows, _ints(transitions), batch_size=batch_size
+            ):
+                agreement.append((f"LAFAN1 in-betweening, transition {n}, {what}", res))
     if "nemf" in wanted:
         clips = bench.split_clips(ds, split)
         total = len(clips)

@@ -156,6 +156,13 @@ class _Step:
         return terms
 
 
+def training_optimizer(module: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Adam:
+    """Adam on the module's parameters with the config's learning rate and weight decay, as one fused
+    kernel per step (the default on a CPU loops over the parameters, several operations each; README
+    "Speed against the released code" gives ``nemf bench train-speed``'s figures before and after)."""
+    return torch.optim.Adam(module.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+
+
 def _epochs_since_best(rows: list[dict]) -> int:
     """Epochs since the one with the lowest validation loss (0 when the last epoch is the best)."""
     vals = [r["val_total"] for r in rows]
@@ -282,7 +289,7 @@ def train(run: Run) -> dict:
         module = (prior if run.kind == "prior" else gmp).to(run.device)
     if run.init is not None and not (run.out / "state.pt").exists():
         _load_init(module, run)
-    optimizer = torch.optim.Adam(module.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = training_optimizer(module, cfg)
     out = run.out
     out.mkdir(parents=True, exist_ok=True)
     state_path, best_path = out / "state.pt", out / "best.safetensors"

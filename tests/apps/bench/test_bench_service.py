@@ -149,9 +149,31 @@ def test_client_latency_times_lafan_style_inbetweenings_end_to_end(tiny_checkpoi
     res = json.loads(r.output.strip().splitlines()[-1])
     assert res["frames"] == 41 and res["iterations"] == 3 and len(res["runs_s"]) == 2
     assert 0 < res["server_s"] <= res["client_s"]
+
+
+def test_client_latency_without_a_count_sends_none_and_says_so(tiny_checkpoint, monkeypatch):
+    """The text report of ``--default-iterations`` (the measurement itself is the test above's)."""
+    from nemf_apps.bench import service_load
+
+    asked = {}
+
+    def measure(runs, frames, iterations, checkpoint, threads):
+        asked.update(runs=runs, frames=frames, iterations=iterations)
+        return {
+            "frames": frames,
+            "iterations": iterations,
+            "runs_s": [1.5, 1.25],
+            "client_s": 1.5,
+            "server_s": 1.0,
+        }
+
+    monkeypatch.setattr(service_load, "client_latency", measure)
+    args = ["bench", "service", "--checkpoint", str(tiny_checkpoint), "--client-latency", "2"]
     r = runner.invoke(app, [*args, "--default-iterations", "--frames", "20"])
     assert r.exit_code == 0, r.output
+    assert asked == {"runs": 2, "frames": 20, "iterations": None}
     assert "in-betweening over HTTP, 20 frames" in r.output and "the model's default iterations" in r.output
+    assert "client 1.50 s (median of 2: 1.50, 1.25), server 1.00 s" in r.output
 
 
 def test_lafan_keyframes_are_the_context_and_the_target():

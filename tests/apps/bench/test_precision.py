@@ -60,3 +60,19 @@ def test_reconstructions_in_bf16_and_from_perturbed_starts_are_compared_with_fp3
     assert set(got) == {"bf16", "fp32 perturbed"}
     for r in got.values():
         assert r["clips"] == 4 and 0 < r["orientation_deg"] < 5 and 0 < r["position_cm"] < 50
+
+
+def test_in_betweenings_in_bf16_and_on_perturbed_inputs_are_compared_with_fp32(tiny_checkpoint, tiny_dataset):
+    from dataclasses import replace
+
+    from nemf_apps.bench.inbetween import lafan_windows
+    from nemf_apps.bench.precision import inbetween_agreement
+    from nemf_core.tasks.inbetween import default_config
+
+    model = load_checkpoint(tiny_checkpoint)
+    windows = lafan_windows(model, (m for _, m in DatasetFolder(tiny_dataset).motions("train"))).subset(3)
+    config = replace(default_config(model), iterations=3)
+    rows = inbetween_agreement(model, windows, transitions=(5,), config=config)
+    assert [(what, n) for what, n, _ in rows] == [("bf16", 5), ("fp32 perturbed", 5)]
+    for _, _, r in rows:
+        assert r["clips"] == 3 and 0 < r["orientation_deg"] < 5 and 0 < r["position_cm"] < 50
