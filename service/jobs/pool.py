@@ -6,9 +6,10 @@ a native crash) would likely kill the next. While the store is unavailable the r
 and the failure is recorded once the store is back. Every ``PURGE_S`` seconds it also deletes finished
 jobs older than the retention time.
 
-Each worker has its own stop Event: a worker killed while holding an Event's internal lock cannot block
-the others. Each worker also has a ``StoreReport`` (lock-free shared memory) saying why its last write to
-the job store failed, if it did: ``store_problem`` gives the first such reason, for ``/health/ready``.
+Each worker has its own stop and loaded flags (``SharedFlag``: a byte of shared memory, no lock), so a
+worker killed anywhere, even while it waits on one, cannot block the server (a ``multiprocessing.Event``'s
+``set()`` waits for every process sleeping on it to wake). Each worker also has a ``StoreReport``
+(lock-free shared memory) saying why its last write to the job store failed, if it did: ``store_problem`` gives the first such reason, for ``/health/ready``.
 Draining (``begin_drain``, on SIGTERM, then ``stop(drain_timeout_s)``): no worker claims
 another job, running jobs get up to the drain timeout from the start of the drain to finish, and those
 still running are then interrupted and put back in the queue.
@@ -23,7 +24,7 @@ import time
 from dataclasses import dataclass
 
 from service.jobs.store import BaseJobStore, StoreUnavailableError
-from service.jobs.worker import StoreReport, worker_main
+from service.jobs.worker import SharedFlag, StoreReport, worker_main
 from service.logs import json_logging
 from service.settings import Settings
 
@@ -37,8 +38,8 @@ log = logging.getLogger(__name__)
 @dataclass
 class _Slot:
     process: multiprocessing.process.BaseProcess
-    loaded: object  # multiprocessing Event, set once the worker has loaded the checkpoint
-    stop: object  # multiprocessing Event: claim no more jobs, exit when idle
+    loaded: SharedFlag  # set once the worker has loaded the checkpoint
+    stop: SharedFlag  # claim no more jobs, exit when idle
     report: StoreReport  # why the worker's last store write failed (shared memory), if it did
 
 
@@ -65,7 +66,7 @@ class WorkerPool:
 
     def _spawn(self) -> _Slot:
         s = self.settings
-        loaded, stop = self._ctx.Event(), self._ctx.Event()
+        loaded, stop = (SharedFlag(self._ctx.RawValue("b", 0)) for _ in range(2))
         report = self._ctx.Array("c", StoreReport.SIZE, lock=False)
         args = (
             None if s.checkpoint is None else str(s.checkpoint),
@@ -149,7 +150,7 @@ class WorkerPool:
 
     def stop(self, drain_timeout_s: float = STOP_GRACE_S) -> None:
         """Drain and stop the workers: idle ones exit at once, busy ones when their job ends; once
-        ``drain_timeout_s`` has passed since the drain began, the rest are terminated and their jobs put
+        ``drain_timeout_s`` has passed since the drain began, the rest are killed and their jobs put
         back in the queue."""
         self.begin_drain()
         if self._thread is not None:
@@ -162,7 +163,7 @@ class WorkerPool:
                 slot.process.join(max(0.0, deadline - time.monotonic()))
             for slot in self._slots:
                 if slot.process.is_alive():
-                    slot.process.terminate()
+                    slot.process.kill()  # a worker's SIGTERM only tells it to stop after its job
                     slot.process.join()
                     self._settle(slot.process.pid, requeue=True)
                 elif slot.process.exitcode != 0:  # died during the drain
@@ -182,6 +183,5 @@ class WorkerPool:
 
 
 def _tell_stop(slot: _Slot) -> None:
-    """Set a live worker's stop Event (a dead worker may have died holding the Event's lock)."""
-    if slot.process.is_alive():
-        slot.stop.set()
+    """Set a worker's stop flag (a write to shared memory: never blocks, whether the worker lives or not)."""
+    slot.stop.set()

@@ -282,6 +282,36 @@ class StoreReport:
         return self.buffer.value.decode("utf-8", "replace") or None  # "replace": a read torn by a write
 
 
+class SharedFlag:
+    """A flag between the pool and one of its workers, without a lock: one byte of shared memory
+    (``RawValue("b")`` of the pool's ``multiprocessing`` context; in a single process a plain ctypes
+    byte). A ``multiprocessing.Event`` is not safe here: its ``set()`` waits until every process sleeping
+    in its ``wait()`` has woken, so a worker killed while it waited (a SIGTERM to the whole process group,
+    as ``kill -TERM -PGID`` or a systemd stop sends, or the kernel's OOM killer) blocked the server's
+    drain for good. ``set`` and ``is_set`` are one write and one read; ``wait`` polls every ``POLL_S``."""
+
+    POLL_S = 0.05
+
+    def __init__(self, value=None):
+        self.value = value if value is not None else ctypes.c_byte(0)
+
+    def set(self) -> None:
+        self.value.value = 1
+
+    def is_set(self) -> bool:
+        return bool(self.value.value)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Whether the flag is set, once it is or after ``timeout`` seconds (None: until it is)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self.is_set():
+            left = self.POLL_S if deadline is None else deadline - time.monotonic()
+            if left <= 0:
+                return False
+            time.sleep(min(self.POLL_S, left))
+        return True
+
+
 class Recorder:
     """Records job outcomes, trying again every ``STORE_RETRY_EVERY_S`` while the store takes no write,
     for at most ``retry_s`` seconds a job. Meanwhile a result not yet stored gives way to its job's
@@ -366,7 +396,8 @@ def worker_main(
     store_report=None,
     heartbeat_s: float = 5.0,
 ) -> None:
-    """Process entry point (``multiprocessing`` spawn target). ``loaded`` and ``stop`` are Events.
+    """Process entry point (``multiprocessing`` spawn target). ``loaded`` and ``stop`` are the pool's
+    ``SharedFlag`` objects: set here once the checkpoint is loaded, and set by the pool (or a SIGTERM) to stop.
     ``log_level``: set up JSON logs at that level (the server does when it logs JSON itself).
     ``batch_size``: up to this many queued jobs that ``batch_key`` groups run in one optimization.
     ``store_retry_s``: how long an outcome write is retried (``Recorder``); ``store_report``: the shared
@@ -379,8 +410,12 @@ def worker_main(
 
     if log_level is not None:
         configure_logging(log_level)
-    # Ctrl-C reaches the whole process group: the server, not each worker, decides how jobs end
+    # Ctrl-C reaches the whole process group: the server, not each worker, decides how jobs end. So may
+    # a SIGTERM (``kill -TERM -PGID``, systemd's default stop): the worker then stops as its pool would
+    # tell it to (no new job, the running one goes on) while the server drains; the pool kills a worker
+    # still running at the drain's end and puts its job back in the queue.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
 
     torch.set_num_threads(threads)
     model = load_checkpoint(checkpoint)

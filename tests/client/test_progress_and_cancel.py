@@ -11,16 +11,19 @@ from tests.client.transports import DroppingEvents
 from tests.service.conftest import motion_doc
 
 LONG = 2000  # iterations of a job that runs for a minute unless cancelled
+PROGRESS = 100  # iterations of a job long enough to be seen running
 
 
 def test_wait_reports_the_iterations_to_a_progress_function(client):
+    """Long enough (a second or so on the tiny model) that the stream, opened after the submit, sees the
+    job running: a 20-iteration job could end before it connects and show only its last iteration."""
     seen = []
-    job = client.submit("reconstruct", motion=motion_doc(40), iterations=20)
+    job = client.submit("reconstruct", motion=motion_doc(40), iterations=PROGRESS)
     done = client.wait(job, progress=seen.append)
     assert done.status == "succeeded"
     iterations = [e.iteration for e in seen if e.total]
-    assert iterations == sorted(iterations) and iterations[-1] == 20 and len(set(iterations)) >= 2
-    assert {e.total for e in seen if e.total} == {20} and seen[-1].status == "succeeded"
+    assert iterations == sorted(iterations) and iterations[-1] == PROGRESS and len(set(iterations)) >= 2
+    assert {e.total for e in seen if e.total} == {PROGRESS} and seen[-1].status == "succeeded"
     assert seen[-1].loss is not None
 
 

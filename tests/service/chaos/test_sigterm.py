@@ -5,6 +5,7 @@ the drain timeout. A restart on the same database runs them."""
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -84,3 +85,27 @@ def _refused(client: httpx.Client) -> bool:
     except httpx.ConnectError:
         return True
     return False
+
+
+def test_sigterm_to_the_whole_process_group_drains_as_it_does_sent_to_the_server(shared, healthy):
+    """``kill -TERM -PGID`` (and systemd's default stop) reaches the workers too, the idle and the busy:
+    the server still drains and exits with status 0, and the running job goes back to the queue. (A
+    worker killed while it waited on a multiprocessing Event used to block the drain for good.)"""
+    server, client = healthy, healthy.client
+    long_job = submit(client, "/v1/reconstruct", reconstruct_body(LONG))
+    wait_iterating(client, long_job)
+    workers = server.worker_pids()
+    assert len(workers) >= 2  # one busy, at least one idle
+
+    sent = time.monotonic()
+    os.killpg(server.proc.pid, signal.SIGTERM)
+    assert server.proc.wait(timeout=DRAIN_S + 15) == 0
+    assert time.monotonic() - sent < DRAIN_S + 8
+    wait_until(lambda: not any(alive(p) for p in workers), 10, "the workers to exit")
+    requeued = JobStore(server.database).get(long_job)
+    assert (requeued.status, requeued.worker_pid, requeued.iteration) == ("queued", None, None)
+
+    client = shared.restart().client
+    assert wait_iterating(client, long_job)["progress"]["total"] == LONG  # it runs again
+    client.delete(f"/v1/jobs/{long_job}")
+    assert wait_final(client, long_job)["status"] == "cancelled"

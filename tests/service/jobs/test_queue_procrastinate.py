@@ -103,6 +103,19 @@ def test_db_upgrade_applies_our_schema_and_procrastinates_once(postgres_schema_u
     assert upgrade_schema(PostgresJobStore(postgres_schema_url)) is False
 
 
+def _on_one_thread(call, *args):
+    """``call(*args)`` with torch on one thread, as the worker runs (``--threads 1``): on two, products
+    split differently and round differently, so the bits depended on what earlier tests had set."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return call(*args)
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_a_job_through_a_replica_and_a_worker_gives_the_local_pools_result(cluster, model):
     client, url, _ = cluster
     created = client.post("/v1/reconstruct", json=reconstruct_body(6))
@@ -110,7 +123,7 @@ def test_a_job_through_a_replica_and_a_worker_gives_the_local_pools_result(clust
     done = wait_for(client, created.json()["id"], timeout=60)
     assert done["status"] == "succeeded", done
     stored = PostgresJobStore(url, migrate=False).get(done["id"])
-    assert stored.result == run_job(model, stored.spec)  # what a local pool worker computes
+    assert stored.result == _on_one_thread(run_job, model, stored.spec)  # what a local pool worker computes
     assert stored.result is not None and _queue_rows(url, done["id"]) == 0  # Procrastinate's job: deleted
 
 
