@@ -320,18 +320,9 @@ def keyframe_motion(kf):
 
     from nemf_core.motion.fill import fill_points, fill_quats
     from nemf_core.motion.motion import Motion
+    from nemf_core.tasks.inbetween import keyframe_tensors
 
-    T, J = kf.length, kf.skeleton.num_joints
-    quats = torch.zeros(1, T, J, 4, dtype=torch.float64)
-    quats[..., 0] = 1.0
-    root = torch.zeros(1, T, 3, dtype=torch.float64)
-    rot_mask = torch.zeros(1, T, J, dtype=torch.bool)
-    root_mask = torch.zeros(1, T, dtype=torch.bool)
-    f = torch.from_numpy(kf.frames)
-    quats[0, f] = torch.from_numpy(kf.rotations)
-    root[0, f] = torch.from_numpy(kf.root_positions)
-    rot_mask[0, f] = torch.from_numpy(kf.rotation_mask)
-    root_mask[0, f] = torch.from_numpy(kf.root_mask)
+    quats, root, rot_mask, root_mask = keyframe_tensors(kf)
     if not root_mask.any():  # pose-only keys: the root stands at its rest offset
         root[:] = torch.from_numpy(kf.skeleton.offsets[0])
         root_mask[:] = True
