@@ -10,6 +10,7 @@ the tests, do not clash), exposed at ``GET /metrics`` behind the API key like ev
 | ``nemf_workers_alive`` | gauge | worker processes alive |
 | ``nemf_workers_busy`` | gauge | PostgreSQL only: live ``nemf worker`` processes running a job |
 | ``nemf_worker_restarts_total`` | counter | dead workers the supervisor replaced |
+| ``nemf_cpu_info`` | info | model, isa, hardware_isa, bf16_hardware, torch_capability: this server's CPU (``nemf_core.cpu``) |
 
 The gauges are read at each scrape. On SQLite ``nemf_workers_alive`` counts this server's pool. On
 PostgreSQL every figure comes from the database, so that every API replica reports the same ones:
@@ -29,6 +30,7 @@ from prometheus_client import (
     Counter,
     Gauge,
     Histogram,
+    Info,
     generate_latest,
 )
 
@@ -38,6 +40,19 @@ if TYPE_CHECKING:
     from service.state import ServiceState
 
 JOB_BUCKETS = (0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800)
+
+
+def _cpu_labels() -> dict[str, str]:
+    from nemf_core.cpu import cpu_features
+
+    cpu = cpu_features()
+    return {
+        "model": cpu.model,
+        "isa": cpu.isa,
+        "hardware_isa": cpu.hardware_isa,
+        "bf16_hardware": str(cpu.bf16_hardware).lower(),
+        "torch_capability": cpu.torch_capability,
+    }
 
 
 class Metrics:
@@ -57,6 +72,8 @@ class Metrics:
         self.queue_depth = Gauge("nemf_queue_depth", "Jobs queued, not yet running", registry=r)
         self.jobs_running = Gauge("nemf_jobs_running", "Jobs running", registry=r)
         self.workers_alive = Gauge("nemf_workers_alive", "Worker processes alive", registry=r)
+        self.cpu = Info("nemf_cpu", "The CPU's matrix-product kind (nemf_core.cpu)", registry=r)
+        self.cpu.info(_cpu_labels())
         self.workers_busy: Gauge | None = None  # PostgreSQL only (bind)
         self.worker_restarts = Counter(
             "nemf_worker_restarts", "Dead workers replaced by the supervisor", registry=r

@@ -11,6 +11,15 @@ import pytest
 ARCHIVE_NAME = "bandai-namco-motion.tar.xz"
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Torch on one thread in the test process: on a 2-core machine two threads collapse (5-16x slower)
+    whenever anything else runs, a server or worker the test started included. A test that needs two
+    threads sets them itself."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Tests that read the real dataset are slow too: ``-m "not slow"`` leaves them out."""
     for item in items:

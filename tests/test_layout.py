@@ -13,14 +13,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # nemf_core's rooms by floor: a room may import its own floor's lower neighbours and anything below.
 FLOORS = [
-    {"errors", "rotations"},
+    {"errors", "cpu", "rotations"},
     {"motion"},
     {"io", "adapters", "features"},
     {"data", "model", "rig"},
     {"optimization", "training"},
     {"tasks"},
 ]
-ENTRY_POINTS = {"__init__.py", "errors.py"}  # the only modules loose at the top of nemf_core/
+ENTRY_POINTS = {"__init__.py", "errors.py", "cpu.py"}  # the only modules loose at the top of nemf_core/
 OUTSIDE_THE_LIBRARY = {"service", "nemf_apps", "uvicorn", "httpx", "fastapi", "pydantic", "typer"}
 
 
@@ -47,7 +47,7 @@ def test_the_top_of_nemf_core_holds_only_entry_points_and_rooms():
     loose = {p.name for p in (ROOT / "nemf_core").glob("*.py")}
     assert loose == ENTRY_POINTS
     rooms = {p.name for p in (ROOT / "nemf_core").iterdir() if p.is_dir() and any(p.glob("*.py"))}
-    assert rooms == set().union(*FLOORS) - {"errors"}
+    assert rooms == set().union(*FLOORS) - {"errors", "cpu"}
 
 
 def test_each_room_imports_only_rooms_on_lower_floors():

@@ -284,12 +284,18 @@ def run_comparison(
     flops: bool = False,
     model: NeMFModel | None = None,
     echo: Callable[[str], None] = print,
-    precisions: tuple[str, ...] = ("fp32", "bf16"),
+    precisions: tuple[str, ...] | None = None,
 ) -> list[Pairing]:
     """The whole comparison (module docstring) with this project's ``model`` (default: :func:`paper_model`)
     on ``threads`` torch threads, in each of ``precisions`` (``fp32``; ``bf16``: the fused paths'
-    bfloat16 products), printing as it goes."""
+    bfloat16 products; None: ``nemf_core.cpu.precisions_available()``, bf16 only where the CPU has
+    bfloat16 hardware), printing as it goes: no bf16 step is timed where bf16 is not among them."""
     from nemf_apps.bench.tto_speed import step_flops, step_seconds
+    from nemf_core import cpu
+
+    precisions = cpu.precisions_available() if precisions is None else tuple(precisions)
+    if not precisions or any(p not in ("fp32", "bf16") for p in precisions):
+        raise ValueError(f"precisions are fp32 and/or bf16, got {precisions}")
 
     torch.set_num_threads(threads)
     model = model if model is not None else paper_model()

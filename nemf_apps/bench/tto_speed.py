@@ -65,9 +65,9 @@ def make_step(model: NeMFModel, case: str, batch: int, seed: int = 0, bf16: bool
     targets = Targets.full(R, root)
     zl = torch.randn(batch, cfg.z_local, generator=g).requires_grad_(True)
     zg = torch.randn(batch, cfg.z_global, generator=g).requires_grad_(True)
-    # bfloat16 products round a row differently at other row counts, so a bf16 batch is one measurement
-    # here (decoded together, as the release decodes its batch), not B clips each as it would be alone
-    tto = TTOConfig(lambda_trans=1.0 if case == "full" else 0.0, bf16=bf16, batch_exact=not bf16)
+    # the batch is one measurement here (decoded together, as the release decodes its batch), not B
+    # clips each as it would be alone (TTOConfig.batch_exact: the service's batches run in lockstep)
+    tto = TTOConfig(lambda_trans=1.0 if case == "full" else 0.0, bf16=bf16, batch_exact=False)
     opt = torch.optim.Adam([zl, zg], lr=tto.lr, fused=True)  # as ``optimize_latents``
     sched = torch.optim.lr_scheduler.StepLR(opt, 200, tto.decay)  # the release's schedule
     offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
@@ -149,20 +149,29 @@ def inbetween_seconds(
     seed: int = 0,
     batch: int = 1,
     autograd_reference: bool = False,
+    precisions: tuple[str, ...] | None = None,
 ) -> dict[str, float]:
     """Wall seconds of whole in-betweening calls (``inbetween_tensors``) of ``batch`` windows of
     ``frames`` frames, sampled motions keyed LAFAN1-style: full poses on the first ``context`` frames
     and the last, optimized together, with the model's in-betweening settings
-    (``tasks.inbetween.default_config``; ``iterations`` None: its count). Runs fp32 and, with ``bf16``, TTO's bfloat16 setting, and with
-    ``autograd_reference`` fp32 through ``autograd_paths``, alternating, ``repeats`` times each; returns
-    the medians (``fp32_s``, ``bf16_s``, ``autograd_s``), the mean root distance (m) of the bf16 result
-    from the fp32 one, and the largest root distance (m) of the autograd-path result from it."""
+    (``tasks.inbetween.default_config``; ``iterations`` None: its count). Runs each of ``precisions``
+    (``fp32``; ``bf16``: TTO's bfloat16 setting; None: fp32, and bf16 too with ``bf16``), and with
+    ``autograd_reference`` fp32 through ``autograd_paths`` (fp32 must then be among them),
+    alternating, ``repeats`` times each; returns the medians (``fp32_s``, ``bf16_s``, ``autograd_s``:
+    those run), with fp32 and bf16 the mean root distance (m) of the bf16 result from the fp32 one, and
+    with the autograd reference the largest root distance (m) of its result from the fp32 one."""
     from nemf_core.tasks.inbetween import default_config, inbetween_tensors
 
+    if precisions is None:
+        precisions = ("fp32", "bf16") if bf16 else ("fp32",)
+    if not precisions or any(p not in ("fp32", "bf16") for p in precisions):
+        raise ValueError(f"precisions are fp32 and/or bf16, got {precisions}")
+    if autograd_reference and "fp32" not in precisions:
+        raise ValueError("the autograd reference is compared with the fp32 run: add fp32 to the precisions")
     base = default_config(model)
     iterations = base.iterations if iterations is None else iterations
     quats, root, rot_mask, root_mask = _inbetween_problem(model, frames, context, batch, seed)
-    modes = ["fp32"] + (["bf16"] if bf16 else []) + (["autograd"] if autograd_reference else [])
+    modes = list(precisions) + (["autograd"] if autograd_reference else [])
     times: dict[str, list[float]] = {m: [] for m in modes}
     results = {}
     for _ in range(repeats):
@@ -178,7 +187,7 @@ def inbetween_seconds(
         "batch": batch,
         **{f"{m}_s": statistics.median(times[m]) for m in modes},
     }
-    if bf16:
+    if {"fp32", "bf16"} <= set(modes):
         out["bf16_vs_fp32_root_m"] = float((results["bf16"][1] - results["fp32"][1]).norm(dim=-1).mean())
     if autograd_reference:
         out["autograd_vs_fp32_root_m"] = float(

@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from nemf_apps.cli.bench_exact import exact
 from nemf_apps.cli.bench_sample import sample
 from nemf_apps.cli.bench_service import service
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
@@ -36,31 +37,67 @@ DataOpt = Annotated[
 ]
 
 
+def cpu_header(err: bool = False) -> None:
+    """The line every ``nemf bench`` command prints first: this CPU (``nemf_core.cpu``: its model, its
+    matrix-product kind and whether it has bfloat16 hardware). ``err``: on stderr (under ``--json``, so
+    that stdout stays JSON)."""
+    from nemf_core import cpu
+
+    typer.echo(f"cpu: {cpu.cpu_features().describe()}", err=err)
+
+
+PRECISIONS_HELP = (
+    "comma-separated fp32 and/or bf16; default: this CPU's, fp32 and, only where it has bfloat16 hardware "
+    "(AMX or AVX-512 BF16), bf16 (elsewhere bf16 is emulated or converted, slower than fp32: it runs when "
+    "named, with a warning)"
+)
+
+
+def _precisions(text: str | None) -> tuple[str, ...]:
+    """``--precisions`` (``nemf_core.cpu.parse_precisions``: None, the CPU's); typer.BadParameter for a
+    bad one. bf16 named on a CPU without bfloat16 hardware warns (``EmulatedBf16Warning``)."""
+    from nemf_core import cpu
+
+    try:
+        return cpu.parse_precisions(text)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="--precisions") from None
+
+
 @app.command("train-speed")
 def train_speed(
     data: DataOpt = Path("cache/bandai"),
     configs: Annotated[str, typer.Option(help="comma-separated model configs")] = "default,paper",
     steps: Annotated[int, typer.Option(help="timed steps per case (after one warm-up)")] = 5,
     threads: Annotated[int | None, typer.Option(help="torch CPU threads")] = None,
+    precisions: Annotated[
+        str | None,
+        typer.Option(help="training precisions (bf16: bfloat16 autocast), rows for each: " + PRECISIONS_HELP),
+    ] = None,
 ) -> None:
-    """Clips per second of a full training step (batch 16), float32 and bf16, prior and GMP."""
+    """Clips per second of a full training step (batch 16), in each of --precisions (float32; bf16:
+    bfloat16 autocast), prior and GMP; the bf16 speed-up where both are measured."""
     import torch
 
     from nemf_apps.bench.train_speed import measure_training_speed
     from nemf_core.data.dataset import DatasetFolder
 
+    precision_list = _precisions(precisions)
+    cpu_header()
     if threads:
         torch.set_num_threads(threads)
     ds = DatasetFolder(data)
     typer.echo(f"{'config':8} {'network':7} {'precision':9} {'params (M)':>10} {'s/step':>8} {'clips/s':>8}")
     for config in configs.split(","):
         for kind in ("prior", "gmp"):
-            rows = [measure_training_speed(ds, config, kind, bf16, steps) for bf16 in (False, True)]
-            for r in rows:
+            rows = {p: measure_training_speed(ds, config, kind, p == "bf16", steps) for p in precision_list}
+            for r in rows.values():
                 typer.echo(
                     f"{r['config']:8} {r['network']:7} {r['precision']:9} {r['params_M']:10.2f} {r['s_per_step']:8.3f} {r['clips_per_s']:8.1f}"
                 )
-            typer.echo(f"{'':8} {kind:7} bf16 speed-up x{rows[0]['s_per_step'] / rows[1]['s_per_step']:.2f}")
+            if {"fp32", "bf16"} <= set(rows):
+                speed_up = rows["fp32"]["s_per_step"] / rows["bf16"]["s_per_step"]
+                typer.echo(f"{'':8} {kind:7} bf16 speed-up x{speed_up:.2f}")
 
 
 @app.command()
@@ -74,12 +111,12 @@ def recon(
     limit: Annotated[int | None, typer.Option(help="only the first N clips of the split")] = None,
     smoothness: Annotated[bool, typer.Option(help="also the mean joint speed at 30/60/120/240 fps")] = False,
     precisions: Annotated[
-        str,
+        str | None,
         typer.Option(
-            help="comma-separated TTO precisions, rows for each: fp32 and/or bf16 (the fused paths' "
-            "bfloat16 products); both also compare the bf16 end results with the fp32 ones"
+            help="TTO precisions (bf16: the fused paths' bfloat16 products), rows for each; both also "
+            "compare the bf16 end results with the fp32 ones: " + PRECISIONS_HELP
         ),
-    ] = "fp32",
+    ] = None,
     local_weights: Annotated[
         str,
         typer.Option(
@@ -98,12 +135,7 @@ def recon(
 
     if threads:
         torch.set_num_threads(threads)
-    precision_list = [p.strip() for p in precisions.split(",") if p.strip()]
-    bad = [p for p in precision_list if p not in ("fp32", "bf16")]
-    if bad or not precision_list:
-        raise typer.BadParameter(
-            f"precisions are fp32 and/or bf16, got {precisions!r}", param_hint="--precisions"
-        )
+    precision_list = _precisions(precisions)
     try:
         weights = [float(w) for w in local_weights.split(",") if w.strip()]
     except ValueError:
@@ -116,6 +148,7 @@ def recon(
         )
     from nemf_core.optimization import TTOConfig
 
+    cpu_header(err=as_json)
     model = load_checkpoint(checkpoint, parts=("prior", "gmp"))
     ds = DatasetFolder(data)
     rows = []
@@ -246,21 +279,36 @@ def speed(
             "--flops", help="also count the FLOPs of one step of each side (with --against-release)"
         ),
     ] = False,
+    precisions: Annotated[
+        str | None,
+        typer.Option(
+            help="TTO precisions timed (bf16: the fused paths' bfloat16 products), columns (rows with "
+            "--against-release) for each; the bf16 speed-up and the bf16 vs fp32 root distance where both "
+            "are: " + PRECISIONS_HELP
+        ),
+    ] = None,
 ) -> None:
-    """Seconds per test-time optimization iteration at batch 1 and one clip, fp32 and bf16, decoder only and with the GMP;
-    with --inbetween-frames, wall seconds of a default in-betweening of that window; with --parts-frames, each part's share.
-    With --against-release DIR, only the side-by-side comparison with the released code instead (per-round ms per step
-    and the median ratio release / ours with its quartiles; >1: this project is faster)."""
+    """Seconds per test-time optimization iteration at batch 1 and one clip, in each of --precisions (fp32, bf16),
+    decoder only and with the GMP; with --inbetween-frames, wall seconds of a default in-betweening of that window;
+    with --parts-frames, each part's share. With --against-release DIR, only the side-by-side comparison with the
+    released code instead (per-round ms per step and the median ratio release / ours with its quartiles; >1: this
+    project is faster)."""
     import torch
 
     from nemf_apps.bench.tto_speed import model_with_config, seconds_per_iteration
     from nemf_core.model.checkpoint import load_checkpoint
     from nemf_core.model.config import model_config
 
+    precision_list = _precisions(precisions)
+    if autograd_reference and "fp32" not in precision_list:
+        raise typer.BadParameter(
+            "--autograd-reference is compared with the fp32 run: add fp32", param_hint="--precisions"
+        )
     if against_release is not None:
         from nemf_apps.bench.release_speed import ReleaseError, paper_model, run_comparison
 
         sizes = _batch_sizes(batches)
+        cpu_header()
         try:
             run_comparison(
                 against_release,
@@ -273,11 +321,13 @@ def speed(
                 flops,
                 model=paper_model(like=load_checkpoint(checkpoint, parts=("prior",)).skeleton),
                 echo=typer.echo,
+                precisions=precision_list,
             )
         except ReleaseError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(1) from None
         return
+    cpu_header()
     if threads:
         torch.set_num_threads(threads)
     base = load_checkpoint(checkpoint)
@@ -285,14 +335,28 @@ def speed(
         f"TTO seconds per iteration, batch 1, {base.clip_length} frames, {torch.get_num_threads()} threads"
     )
     n = DEFAULT_ITERATIONS
-    typer.echo(f"| config | part | fp32 s/it | bf16 s/it | bf16 speed-up | {n} iterations fp32 / bf16 (s) |")
-    typer.echo("|---|---|---|---|---|---|")
+    both = {"fp32", "bf16"} <= set(precision_list)
+    typer.echo(
+        "| config | part | "
+        + "".join(f"{p} s/it | " for p in precision_list)
+        + ("bf16 speed-up | " if both else "")
+        + f"{n} iterations {' / '.join(precision_list)} (s) |"
+    )
+    typer.echo("|---|---|" + "---|" * (len(precision_list) + both + 1))
     for name in configs.split(","):
         model = base if name == "default" else model_with_config(base, model_config(name))
         for with_gmp in (False, True):
-            a, b = (seconds_per_iteration(model, with_gmp, bf16, iterations) for bf16 in (False, True))
+            secs = {
+                p: seconds_per_iteration(model, with_gmp, p == "bf16", iterations) for p in precision_list
+            }
             part = "decoder + GMP" if with_gmp else "decoder"
-            typer.echo(f"| {name} | {part} | {a:.4f} | {b:.4f} | x{a / b:.2f} | {n * a:.0f} / {n * b:.0f} |")
+            typer.echo(
+                f"| {name} | {part} | "
+                + "".join(f"{v:.4f} | " for v in secs.values())
+                + (f"x{secs['fp32'] / secs['bf16']:.2f} | " if both else "")
+                + " / ".join(f"{n * v:.0f}" for v in secs.values())
+                + " |"
+            )
     if parts_frames:
         import statistics
         from contextlib import nullcontext
@@ -324,43 +388,48 @@ def speed(
             f"{default_config(base).iterations if inbetween_iterations is None else inbetween_iterations} iterations, "
             f"median of {repeats}, {torch.get_num_threads()} threads"
         )
-        ref_head = (
-            " autograd path (s) | fused-path speed-up | autograd vs fused root, max (cm) |"
-            if autograd_reference
-            else ""
+        per_window = "fp32" if "fp32" in precision_list else "bf16"
+        head = (
+            ["windows together"]
+            + [f"{p} (s)" for p in precision_list]
+            + (["bf16 speed-up"] if both else [])
+            + [f"{per_window} s per window"]
+            + (["bf16 vs fp32 root (cm)"] if both else [])
         )
-        typer.echo(
-            "| windows together | fp32 (s) | bf16 (s) | bf16 speed-up | fp32 s per window | bf16 vs fp32 root (cm) |"
-            + ref_head
-        )
-        typer.echo("|---|---|---|---|---|---|" + ("---|---|---|" if autograd_reference else ""))
+        if autograd_reference:
+            head += ["autograd path (s)", "fused-path speed-up", "autograd vs fused root, max (cm)"]
+        typer.echo("| " + " | ".join(head) + " |")
+        typer.echo("|---" * len(head) + "|")
         for b in batches:
             r = inbetween_seconds(
                 base,
                 inbetween_frames,
                 iterations=inbetween_iterations,
-                bf16=True,
                 repeats=repeats,
                 batch=b,
                 autograd_reference=autograd_reference,
+                precisions=precision_list,
             )
-            ref = (
-                f" {r['autograd_s']:.2f} | x{r['autograd_s'] / r['fp32_s']:.2f} | {100 * r['autograd_vs_fp32_root_m']:.3f} |"
-                if autograd_reference
-                else ""
-            )
-            typer.echo(
-                f"| {b} | {r['fp32_s']:.2f} | {r['bf16_s']:.2f} | x{r['fp32_s'] / r['bf16_s']:.2f} | {r['fp32_s'] / b:.2f} "
-                f"| {100 * r['bf16_vs_fp32_root_m']:.2f} |" + ref
-            )
-        from nemf_apps.bench.tto_speed import iteration_anatomy
+            cells = [f"{b}"] + [f"{r[f'{p}_s']:.2f}" for p in precision_list]
+            cells += [f"x{r['fp32_s'] / r['bf16_s']:.2f}"] if both else []
+            cells += [f"{r[f'{per_window}_s'] / b:.2f}"]
+            cells += [f"{100 * r['bf16_vs_fp32_root_m']:.2f}"] if both else []
+            if autograd_reference:
+                cells += [
+                    f"{r['autograd_s']:.2f}",
+                    f"x{r['autograd_s'] / r['fp32_s']:.2f}",
+                    f"{100 * r['autograd_vs_fp32_root_m']:.3f}",
+                ]
+            typer.echo("| " + " | ".join(cells) + " |")
+        if "fp32" in precision_list:
+            from nemf_apps.bench.tto_speed import iteration_anatomy
 
-        a = iteration_anatomy(base, inbetween_frames)
-        typer.echo(
-            f"\none fp32 iteration of it at batch 1: {a['ms']:.1f} ms (median of 20); {a['mflop']:.0f} MFLOP of "
-            f"matrix products, {a['products_ms_at_limit']:.1f} ms at this run's float32 limit of "
-            f"{a['fp32_limit_gflops']:.0f} GFLOP/s; {a['operator_calls']} operator calls"
-        )
+            a = iteration_anatomy(base, inbetween_frames)
+            typer.echo(
+                f"\none fp32 iteration of it at batch 1: {a['ms']:.1f} ms (median of 20); {a['mflop']:.0f} MFLOP of "
+                f"matrix products, {a['products_ms_at_limit']:.1f} ms at this run's float32 limit of "
+                f"{a['fp32_limit_gflops']:.0f} GFLOP/s; {a['operator_calls']} operator calls"
+            )
 
 
 def _ints(text: str) -> list[int]:
@@ -430,9 +499,16 @@ def inbetween(
         typer.Option(
             "--precision-check",
             help="also run the default NeMF in-betweening of the LAFAN1 windows in fp32 and in bf16 and "
-            "compare their end results (root orientation and position over the transition)",
+            "compare their end results (root orientation and position over the transition), where "
+            "--precisions has both",
         ),
     ] = False,
+    precisions: Annotated[
+        str | None,
+        typer.Option(
+            help="the precisions --precision-check may run; it runs where both are: " + PRECISIONS_HELP
+        ),
+    ] = None,
     threads: Annotated[
         int | None, typer.Option(min=1, help="torch CPU threads (1 is fastest on a busy machine)")
     ] = None,
@@ -465,10 +541,13 @@ def inbetween(
     import torch
 
     from nemf_apps.bench import inbetween as bench
+    from nemf_core import cpu
     from nemf_core.data.dataset import DatasetFolder
     from nemf_core.model.checkpoint import load_checkpoint
 
     specs = _method_specs(method)
+    precision_list = _precisions(precisions)
+    checked = precision_check and {"fp32", "bf16"} <= set(precision_list)
     wanted = {p.strip() for p in protocols.split(",")}
     if unknown := wanted - {"lafan1", "nemf"}:
         raise typer.BadParameter(f"unknown protocol(s) {sorted(unknown)}", param_hint="--protocols")
@@ -476,6 +555,18 @@ def inbetween(
         raise typer.BadParameter("--rig-fps needs --rig", param_hint="--rig-fps")
     if rig is not None and "lafan1" not in wanted:
         raise typer.BadParameter("--rig scores the LAFAN1 protocol: add lafan1", param_hint="--protocols")
+    if precision_check and ("lafan1" not in wanted or rig is not None):
+        raise typer.BadParameter("--precision-check runs on the LAFAN1 windows of the model's skeleton")
+    cpu_header(err=as_json)
+    if bf16:
+        cpu.use_bf16(True, "--bf16")  # warns where the CPU has no bfloat16 hardware
+    if precision_check and not checked:
+        typer.echo(
+            f"--precision-check left out: it compares fp32 with bf16, and --precisions is "
+            f"{','.join(precision_list)} (bf16 only where the CPU has bfloat16 hardware; "
+            "--precisions fp32,bf16 runs it anyway)",
+            err=True,
+        )
     if threads:
         torch.set_num_threads(threads)
     ds = DatasetFolder(data)
@@ -519,8 +610,6 @@ def inbetween(
     methods = bench.completions(variants, batch_size, progress=report)
     rows: list[dict] = []
     agreement: list[tuple[str, dict]] = []
-    if precision_check and ("lafan1" not in wanted or rig is not None):
-        raise typer.BadParameter("--precision-check runs on the LAFAN1 windows of the model's skeleton")
     if "lafan1" in wanted:
         windows = bench.lafan_windows(model, (m for _, m in ds.motions(split)))
         total = len(windows)
@@ -538,7 +627,7 @@ def inbetween(
             rows += bench.benchmark_lafan(model, windows, std, lafan_methods, _ints(transitions), scoring)
         except bench.TransitionError as e:
             raise typer.BadParameter(str(e), param_hint="--transitions") from None
-        if precision_check:
+        if checked:
             from nemf_apps.bench.precision import inbetween_agreement
 
             log(
@@ -582,35 +671,61 @@ def inbetween(
             typer.echo(line)
 
 
+LIMITS_BUDGET_S = 45.0
+
+
 @app.command()
 def limits(
     checkpoint: Annotated[
         Path | None, typer.Option(help="checkpoint whose skeleton the SMPL rig takes its bone lengths from")
     ] = None,
     batches: Annotated[str, typer.Option(help="comma-separated batch sizes")] = "1,16",
-    iterations: Annotated[int, typer.Option(min=1, help="timed calls per part (median)")] = 5,
+    iterations: Annotated[
+        int, typer.Option(min=1, help="timed calls per part (median), at most: fewer where --budget is spent")
+    ] = 5,
     threads: Annotated[int, typer.Option(min=1, help="torch CPU threads")] = 1,
+    precisions: Annotated[
+        str | None, typer.Option(help="the limits measured and the parts' rows: " + PRECISIONS_HELP)
+    ] = None,
+    budget: Annotated[
+        float,
+        typer.Option(
+            min=0.1,
+            help="seconds the measurement aims at: each precision's product limit takes a tenth (5 s at "
+            "most), the parts share the rest; each part still gets its FLOP count (its first call) and one "
+            "timed call, so large batches on a slow CPU take longer",
+        ),
+    ] = LIMITS_BUDGET_S,
 ) -> None:
-    """FLOPs of the parts of one paper-sized TTO step (field, GMP, whole step; fp32 and bf16) and the fraction
-    of this CPU's float32 and bfloat16 matrix-product limits, measured in the same run, that each reaches."""
+    """FLOPs of the parts of one paper-sized TTO step (field, GMP, whole step; in each of --precisions) and the
+    fraction of this CPU's matrix-product limits in those precisions, measured in the same run, that each
+    reaches; within about --budget seconds."""
+    import time
+
     import torch
 
-    from nemf_apps.bench.limits import limits_table, measure_parts, product_limit
+    from nemf_apps.bench.limits import LIMIT_BUDGET_S, limits_table, measure_limit, measure_parts
     from nemf_apps.bench.release_speed import paper_model
     from nemf_core.model.checkpoint import load_checkpoint
 
-    torch.set_num_threads(threads)
+    precision_list = _precisions(precisions)
     sizes = _batch_sizes(batches)
+    cpu_header()
+    torch.set_num_threads(threads)
+    began = time.perf_counter()
+    product_limits = {p: measure_limit(p, min(LIMIT_BUDGET_S, budget / 10)) for p in precision_list}
     model = paper_model(like=load_checkpoint(checkpoint, parts=("prior",)).skeleton)
-    fp32, bf16 = product_limit(torch.float32), product_limit(torch.bfloat16)
-    rows = measure_parts(model, sizes, iterations)
+    left = budget - (time.perf_counter() - began)
+    rows = measure_parts(model, sizes, iterations, precision_list, budget_s=max(left, 0.0))
     typer.echo(
         f"paper-sized networks, random weights, {model.skeleton.num_joints}-joint SMPL skeleton, "
-        f"{model.clip_length} frames; FLOPs of matrix products and convolutions, forward and backward"
+        f"{model.clip_length} frames; FLOPs of matrix products and convolutions, forward and backward; "
+        f"{time.perf_counter() - began:.0f} s of measurement (budget {budget:g} s)"
     )
-    for line in limits_table(rows, fp32, bf16):
+    for line in limits_table(rows, product_limits):
         typer.echo(line)
 
 
 app.command("service")(service)
+app.command("exact")(exact)
 app.command("sample")(sample)

@@ -71,10 +71,12 @@ def sample(
     import torch
 
     from nemf_apps.bench.sample import benchmark_sampling
+    from nemf_apps.cli.bench import cpu_header
     from nemf_apps.fid.checkpoint import load_feature_ae
     from nemf_core.data.dataset import DatasetFolder
     from nemf_core.model.checkpoint import load_checkpoint
 
+    cpu_header(err=as_json)
     if threads:
         torch.set_num_threads(threads)
     with user_errors():

@@ -291,7 +291,9 @@ def service(
     submitting sampling and in-betweening jobs at each concurrency (docs/benchmarks.md section 6)."""
     from nemf_apps.bench.hostile import parse_hostile
     from nemf_apps.bench.service_load import LoadConfig, benchmark_service, parse_backends, parse_mix
+    from nemf_apps.cli.bench import cpu_header
 
+    cpu_header(err=as_json)
     if client_latency is not None:
         from nemf_apps.bench.service_load import client_latency as measure
 

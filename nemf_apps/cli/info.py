@@ -21,14 +21,17 @@ def info(
         bool, typer.Option("--stats/--no-stats", help="include the normalization statistics")
     ] = False,
 ) -> None:
-    """Print a checkpoint's metadata (config, skeleton, data provenance and license, metrics) as JSON."""
+    """Print a checkpoint's metadata (config, skeleton, data provenance and license, metrics) and this
+    machine's CPU kind (``cpu``: model, isa, bfloat16 hardware) as JSON."""
+    from nemf_core.cpu import cpu_features
     from nemf_core.model.checkpoint import DEFAULT_CHECKPOINT, read_metadata
 
     with user_errors():
         meta = read_metadata(checkpoint or DEFAULT_CHECKPOINT)
     if not stats:
         meta = {k: v for k, v in meta.items() if k != "stats"}
-    typer.echo(json.dumps({"path": str(checkpoint or DEFAULT_CHECKPOINT), **meta}, indent=2))
+    out = {"path": str(checkpoint or DEFAULT_CHECKPOINT), **meta, "cpu": cpu_features().as_dict()}
+    typer.echo(json.dumps(out, indent=2))
 
 
 def rigs(

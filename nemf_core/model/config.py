@@ -96,7 +96,9 @@ class TrainConfig:
     gmp_lambda_trans: float = 1.0
     gmp_lambda_height: float = 1.0
     gmp_lambda_contact: float = 0.5
-    bf16: bool = False
+    bf16: bool | None = False
+    """bfloat16 autocast: True or False, or None for bfloat16 where the CPU has bfloat16 hardware
+    (``nemf_core.cpu.use_bf16``; on a GPU, None is True). ``train`` records the choice it made."""
     seed: int = 0
     mirror: bool = False
     """Train on every clip and its left/right mirror image (``training.data.mirrored_clips``)."""
@@ -148,7 +150,7 @@ TINY = ModelConfig(
 MODEL_CONFIGS: dict[str, ModelConfig] = {"paper": PAPER, "default": DEFAULT, "tiny": TINY}
 TRAIN_CONFIGS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
-    "default": TrainConfig(epochs=150, bf16=True),
+    "default": TrainConfig(epochs=150, bf16=None),  # bfloat16 where the CPU has it
     "tiny": TrainConfig(epochs=2, batch_size=4),
 }
 

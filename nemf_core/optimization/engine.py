@@ -7,11 +7,14 @@ default: not a training term) + lambda_local * geodesic(parent-relative rotation
 joints). Learning rate 0.1, multiplied by 0.7 at one and two thirds of the iterations (0.1 -> 0.07 ->
 0.049 over ``DEFAULT_ITERATIONS``, as in the paper).
 
-A batch of clips is fitted as if each clip were alone, to the bit: the optimizer minimizes the *sum* of
-the clips' energies, so each clip's gradient is the one it has alone (a mean would scale it by 1/B, and
-Adam is scale-invariant only up to its ``eps``), and the clips are decoded so that each gets the bits it
-gets alone (:func:`decodes_clipwise`; ``TTOConfig.batch_exact``). The reported loss is the mean of the
-clips' energies (for one clip, its energy).
+A batch of clips is fitted as if each clip were alone, to the bit, on any CPU (``TTOConfig.batch_exact``,
+the default): the clips run in lockstep, each decoded, scored and differentiated by the very calls, on
+tensors of the very shapes, it gets alone, and each is its own parameter of one Adam (whose fused kernel
+updates each tensor by itself). No product mixes the rows of two clips, so no BLAS kernel chosen for
+the row count can round a clip by its batch (MKL's AVX2 kernels do: a product of B * T rows gave a row
+other bits than one of T rows). What a batch shares is the loop: one optimizer step and one Python
+iteration for B clips. The reported loss is the mean of the clips' energies (for one clip, its energy).
+``batch_exact=False`` decodes the batch together instead (one measurement, such as a benchmark's clips).
 
 Tasks take the iteration count one way per call (:func:`task_config`): ``config.iterations``, or an
 ``iterations`` argument over a default config; both at once must agree.
@@ -26,8 +29,6 @@ import torch
 
 from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.model.decoding import decode_kinematics
-from nemf_core.model.fused import field as fused_field
-from nemf_core.model.fused import gmp as fused_gmp
 from nemf_core.model.fused.terms import TermWeights, clip_terms, energy_terms, term_weights
 from nemf_core.optimization.contact import contact_clip_terms
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
@@ -56,10 +57,10 @@ class TTOConfig:
     GMP predicts contact. 0 leaves it out (and the GMP's contact head unused)."""
     bf16: bool = False
     seed: int = 0
-    # Each clip of a batch gets, bit for bit, the result it gets alone (``decodes_clipwise``). False lets
-    # batches in bf16, on two or more threads or on the autograd paths decode together: faster, but each
-    # clip is then a float rounding away from its result alone, which grows to centimetres over the
-    # iterations (for a batch that is one measurement, such as a benchmark's clips).
+    # Each clip of a batch gets, bit for bit, the result it gets alone (the module docstring). False
+    # decodes a batch together: faster, but each clip is then a float rounding away from its result
+    # alone, which grows to centimetres over the iterations (for a batch that is one measurement, such
+    # as a benchmark's clips).
     batch_exact: bool = True
 
 
@@ -166,24 +167,11 @@ def clip_energies(model: NeMFModel, cfg: TTOConfig, inputs: tuple) -> torch.Tens
 def decodes_clipwise(
     model: NeMFModel, z_local: torch.Tensor, z_global: torch.Tensor, frames: int, cfg: TTOConfig
 ) -> bool:
-    """Whether the B > 1 clips of latents (B, Z) must be decoded one at a time to get, each, the bits
-    they get alone. Decoded together they do where the fused paths apply, in float32 (no ``bf16``), on
-    one thread and at two frames or more: ``fused.field`` computes its one-row latent products clip by
-    clip, and a product of two or more rows gives each row the same bits at any row count (measured with
-    MKL on one thread for B <= 8 and B = 16, T <= 128 frames). One frame makes every product one row
-    per clip; the autograd paths (oneDNN) and two or more threads (which split a product of one clip
-    differently from a batch's) round a clip differently in a batch. Never with
-    ``cfg.batch_exact=False``."""
-    if z_local.shape[0] == 1 or not cfg.batch_exact:
-        return False
-    together = (
-        not cfg.bf16
-        and frames >= 2
-        and torch.get_num_threads() == 1
-        and fused_field.applies(model.prior.field, z_local, z_global)
-        and (model.gmp is None or fused_gmp.applies(model.gmp, z_local))  # its input: the latents' dtype
-    )
-    return not together
+    """Whether :func:`energy_inputs` decodes the B clips of latents (B, Z) one at a time, so that each
+    gets the bits it gets alone: for B > 1 unless ``cfg.batch_exact=False``. (Whether a batched product
+    happens to round each row as alone depends on the BLAS, the CPU and the row count: on AVX2 it does
+    not, so no path relies on it.) ``model`` and ``frames`` are not read; they stay for the callers."""
+    return z_local.shape[0] > 1 and cfg.batch_exact
 
 
 def optimize_latents(
@@ -205,15 +193,15 @@ def optimize_latents(
     iteration (from the same decoding as the loss).
     """
     torch.manual_seed(cfg.seed)
+    if z_local.shape[0] > 1 and cfg.batch_exact:
+        return _optimize_lockstep(
+            model, targets, z_local, z_global, cfg, callback, should_stop, clip_callback
+        )
     zl = z_local.detach().clone().requires_grad_(True)
     zg = z_global.detach().clone().requires_grad_(True)
-    opt = torch.optim.Adam([zl, zg], lr=cfg.lr, fused=True)  # one kernel per step, not one per operation
-    milestones = sorted({max(1, round(cfg.iterations * k / 3)) for k in (1, 2)})
-    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=milestones, gamma=cfg.decay)
+    opt, sched = _optimizer([zl, zg], cfg)
     losses: list[float] = []
-    kin = targets.pelvis_frame(
-        torch.as_tensor(model.skeleton.offsets, dtype=torch.float32), model.skeleton.parents
-    )
+    kin = _target_kinematics(model, targets)
     weights = term_weights(targets, cfg, clip_mean=False)  # the sum: each clip's gradient is its own
     B = zl.shape[0]
     for it in range(cfg.iterations):
@@ -231,3 +219,84 @@ def optimize_latents(
         if clip_callback is not None:
             clip_callback(it + 1, cfg.iterations, clip_energies(model, cfg, inputs).tolist())
     return OptimizationResult(zl.detach(), zg.detach(), cfg.iterations, False, losses)
+
+
+def _optimizer(params: list[torch.Tensor], cfg: TTOConfig):
+    """Adam at ``cfg.lr`` (one fused kernel per step, each tensor updated by itself) and its schedule:
+    times ``cfg.decay`` at one and two thirds of the iterations."""
+    opt = torch.optim.Adam(params, lr=cfg.lr, fused=True)
+    milestones = sorted({max(1, round(cfg.iterations * k / 3)) for k in (1, 2)})
+    return opt, torch.optim.lr_scheduler.MultiStepLR(opt, milestones=milestones, gamma=cfg.decay)
+
+
+def _target_kinematics(model: NeMFModel, targets: Targets) -> tuple[torch.Tensor, torch.Tensor]:
+    offsets = torch.as_tensor(model.skeleton.offsets, dtype=torch.float32)
+    return targets.pelvis_frame(offsets, model.skeleton.parents)
+
+
+def clip_targets(targets: Targets, b: int) -> Targets:
+    """Clip b's observations, as a batch of one (views)."""
+    t = targets
+    return Targets(*(x[b : b + 1] for x in (t.local_rotmats, t.root_positions, t.joint_mask, t.root_mask)))
+
+
+def _optimize_lockstep(
+    model: NeMFModel,
+    targets: Targets,
+    z_local: torch.Tensor,
+    z_global: torch.Tensor,
+    cfg: TTOConfig,
+    callback: ProgressCallback | None,
+    should_stop: Callable[[], bool] | None,
+    clip_callback: ClipProgressCallback | None,
+) -> OptimizationResult:
+    """:func:`optimize_latents` of B > 1 clips, each exactly as alone (the module docstring): every
+    iteration decodes, scores and back-propagates clip after clip as a batch of one (from its own
+    contiguous targets, kinematics and weights, made as alone), then one Adam step updates the 2B
+    latent tensors, each by itself."""
+    B = z_local.shape[0]
+    zls = [z.detach().clone().requires_grad_(True) for z in z_local.split(1)]
+    zgs = [z.detach().clone().requires_grad_(True) for z in z_global.split(1)]
+    opt, sched = _optimizer([p for pair in zip(zls, zgs) for p in pair], cfg)
+    clips = []
+    for b in range(B):
+        one = clip_targets(targets, b)
+        one = Targets(
+            *(
+                x.contiguous().clone()
+                for x in (one.local_rotmats, one.root_positions, one.joint_mask, one.root_mask)
+            )
+        )
+        clips.append((one, _target_kinematics(model, one), term_weights(one, cfg, clip_mean=False)))
+    losses: list[float] = []
+
+    def result(done: int, cancelled: bool) -> OptimizationResult:
+        return OptimizationResult(
+            torch.cat([z.detach() for z in zls]),
+            torch.cat([z.detach() for z in zgs]),
+            done,
+            cancelled,
+            losses,
+        )
+
+    for it in range(cfg.iterations):
+        if should_stop is not None and should_stop():
+            return result(it, True)
+        opt.zero_grad(set_to_none=True)
+        energies: list[float] = []
+        own: list[float] = []
+        for (one, kin, weights), zl, zg in zip(clips, zls, zgs):
+            inputs = energy_inputs(model, zl, zg, one, cfg, kin, weights)
+            total = _total(model, cfg, inputs, clip_mean=False)
+            total.backward()
+            energies.append(float(total.detach()))
+            if clip_callback is not None:
+                own += clip_energies(model, cfg, inputs).tolist()
+        opt.step()
+        sched.step()
+        losses.append(sum(energies) / B)
+        if callback is not None:
+            callback(it + 1, cfg.iterations, losses[-1])
+        if clip_callback is not None:
+            clip_callback(it + 1, cfg.iterations, own)
+    return result(cfg.iterations, False)

@@ -122,9 +122,56 @@ def inbetween_tensors(
     B, T, J = quats.shape[:3]
     if T > model.clip_length:
         raise TaskInputError(f"length {T} is more than the model's clip of {model.clip_length} frames")
-    dtype = quats.dtype
+    fills = [None] * B if fill is None else list(zip(*(x.split(1) for x in fill)))
+    keys = [_own(x) for x in (quats, root, rotation_mask, root_mask)]
+    starts = [_prepare_clip(model, *clip, start, fills[b]) for b, clip in enumerate(zip(*keys))]
+    local_R, canon_p, z_l, z_g = (torch.cat(part) for part in zip(*(s[:4] for s in starts)))
+    if config.iterations > 0:
+        targets = Targets(local_R, canon_p, rotation_mask.float(), root_mask.float())
+        res = optimize_latents(model, targets, z_l, z_g, config, callback, should_stop, clip_callback)
+        z_l, z_g = res.z_local, res.z_global
+    outs = []
+    for b, clip in enumerate(zip(*keys)):
+        own_render = None if rendering is None else _rendering_clip(rendering, b)
+        frame = starts[b][4]
+        outs.append(
+            _finish_clip(
+                model,
+                z_l[b : b + 1],
+                z_g[b : b + 1],
+                canon_p[b : b + 1],
+                frame,
+                *clip,
+                T,
+                foot_lock,
+                own_render,
+            )
+        )
+    return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
+
+
+def _own(x: torch.Tensor) -> list[torch.Tensor]:
+    """x (B, ...) as B fresh (1, ...) tensors: a batch's clips are computed one at a time, each on a
+    tensor of its own exactly as when alone (no kernel sees another clip's rows, a row count or an
+    offset that alone it would not)."""
+    return [c.clone() for c in x.split(1)]
+
+
+def _rendering_clip(rendering: Rendering, b: int) -> Rendering:
+    """Clip b's part of a :class:`Rendering`."""
+    r = rendering
+    parts = (r.quats, r.root, r.rotation_mask, r.root_mask)
+    return Rendering(r.fps, *(x[b : b + 1].clone() for x in parts))
+
+
+def _prepare_clip(model: NeMFModel, quats, root, rotation_mask, root_mask, start: str, fill=None):
+    """One clip's (batch of one) start of :func:`inbetween_tensors`: (canonical local rotations (1, T,
+    J, 3, 3), canonical root (1, T, 3), z_l, z_g, (R, shift) its turn to the canonical frame)."""
+    T, L = quats.shape[1], model.clip_length
     fill_q, fill_p = (
-        fill if fill is not None else slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
+        slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
+        if fill is None
+        else (fill[0].clone(), fill[1].clone())
     )
     local_R = quat_to_matrix(fill_q).float()
     fwd = torch.as_tensor(model.profile.root_forward, dtype=torch.float32)
@@ -132,9 +179,8 @@ def inbetween_tensors(
         local_R[:, :, 0], fill_p.float(), fwd, model.skeleton.up_axis
     )
     local_R = torch.cat([root_R[:, :, None], local_R[:, :, 1:]], dim=2)
-    L = model.clip_length
     if uses_encoder(model, start):
-        valid = _pad_mask(torch.ones(B, T, dtype=torch.bool), L)
+        valid = _pad_mask(torch.ones(1, T, dtype=torch.bool), L)
         with torch.no_grad():
             z_l, z_g = keyframe_latents(
                 model,
@@ -146,18 +192,33 @@ def inbetween_tensors(
             )
     else:
         z_l, z_g = encode(model, pad_to_clip(local_R, L), pad_to_clip(canon_p, L))
-    if config.iterations > 0:
-        targets = Targets(local_R, canon_p, rotation_mask.float(), root_mask.float())
-        res = optimize_latents(model, targets, z_l, z_g, config, callback, should_stop, clip_callback)
-        z_l, z_g = res.z_local, res.z_global
+    return local_R, canon_p, z_l, z_g, (R, shift)
+
+
+def _finish_clip(
+    model: NeMFModel,
+    z_l,
+    z_g,
+    canon_p,
+    frame,
+    quats,
+    root,
+    rotation_mask,
+    root_mask,
+    T: int,
+    foot_lock: bool,
+    rendering: Rendering | None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """One clip's (batch of one) end of :func:`inbetween_tensors`: decode its optimized latents, turn
+    them back to the caller's frame (``frame``: (R, shift) from :func:`_prepare_clip`), restore its keys
+    and lock its feet."""
+    R, shift = frame
+    dtype = quats.dtype
     fps = rendering.fps if rendering is not None else model.fps
     n = rendering.num_frames if rendering is not None else T
-    with torch.no_grad():  # clip by clip, as each is decoded alone (see engine.decodes_clipwise)
-        clips = [
-            decode_tensors(model, zl, zg, fps=fps, start=s, frames=T)
-            for zl, zg, s in zip(z_l.split(1), z_g.split(1), canon_p[:, 0].split(1))
-        ]
-    out_R, out_p = (torch.cat(part)[:, :n] for part in zip(*clips))
+    with torch.no_grad():
+        out_R, out_p = decode_tensors(model, z_l, z_g, fps=fps, start=canon_p[:, 0], frames=T)
+    out_R, out_p = out_R[:, :n], out_p[:, :n]
     if out_R.shape[1] < n:
         raise TaskInputError(f"{n} frames at {fps:g} fps run past the {T} frames at the model's rate")
     # back to the caller's frame: world = R^T canonical - shift
@@ -224,7 +285,8 @@ def inbetween_long_tensors(
     whole blended clip (:func:`lock_feet`). ``rendering``: each window is rendered at its rate, the
     windows blend there and its keys are restored (:class:`Rendering`)."""
     B, T, L = quats.shape[0], quats.shape[1], model.clip_length
-    fill_q, fill_p = slerp_fill_tensors(model, quats, root, rotation_mask, root_mask)
+    clips = list(zip(*(_own(x) for x in (quats, root, rotation_mask, root_mask))))
+    fill_q, fill_p = (torch.cat(part) for part in zip(*(slerp_fill_tensors(model, *c) for c in clips)))
     starts = window_starts(T, L, hop or L // 2)
     K = len(starts)
 
@@ -278,8 +340,15 @@ def inbetween_long_tensors(
     if rendering is not None:
         quats, root = rendering.quats, rendering.root
         rotation_mask, root_mask = rendering.rotation_mask, rendering.root_mask
-    q, p = restore_quats(q, quats, rotation_mask), restore_points(p, root, root_mask)
-    return (lock_feet(model, q, p, rotation_mask, fps) if foot_lock else q), p
+    done = []
+    for b in range(B):  # each clip's keys restored (and feet locked) on its own, as alone
+        keys = [x[b : b + 1].clone() for x in (quats, root, rotation_mask, root_mask)]
+        qb, pb = (
+            restore_quats(q[b : b + 1].clone(), keys[0], keys[2]),
+            restore_points(p[b : b + 1].clone(), keys[1], keys[3]),
+        )
+        done.append(((lock_feet(model, qb, pb, keys[2], fps) if foot_lock else qb), pb))
+    return torch.cat([d[0] for d in done]), torch.cat([d[1] for d in done])
 
 
 def keyframe_tensors(kf: Keyframes) -> tuple[torch.Tensor, ...]:

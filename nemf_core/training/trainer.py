@@ -23,6 +23,7 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
+from nemf_core.cpu import use_bf16
 from nemf_core.data.dataset import DatasetFolder
 from nemf_core.model.checkpoint import build_networks, git_commit, save_checkpoint, stats_to_json
 from nemf_core.model.config import ModelConfig, TrainConfig
@@ -261,6 +262,14 @@ def plot_curves(rows: list[dict], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def training_bf16(requested: bool | None, device: str) -> bool:
+    """Whether a run on ``device`` uses bfloat16 autocast: on the CPU only where it has bfloat16 hardware
+    unless asked for (``nemf_core.cpu.use_bf16``, which warns then); on a GPU as asked, None meaning yes."""
+    if not device.startswith("cpu"):
+        return True if requested is None else requested
+    return use_bf16(requested, "training")
+
+
 def train(run: Run) -> dict:
     """Train (or resume) one network; returns a summary with the best validation metrics."""
     if run.kind not in KINDS:
@@ -271,6 +280,7 @@ def train(run: Run) -> dict:
     if run.device.startswith("cuda") and world > 1:
         run.device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
         torch.cuda.set_device(run.device)
+    run.train = replace(run.train, bf16=training_bf16(run.train.bf16, run.device))
     cfg = run.train
     torch.manual_seed(cfg.seed)
     dataset = DatasetFolder(run.data)

@@ -1,5 +1,5 @@
-"""``GET /v1/model``: the loaded checkpoint's skeleton, frame rate, clip length, config, data and license,
-without the file system paths of the machine that trained it (``service.redaction``). ``GET /v1/rigs``:
+"""``GET /v1/model``: the loaded checkpoint's skeleton, frame rate, clip length, config, data and license
+(and the server's CPU kind), without the file system paths of the machine that trained it (``service.redaction``). ``GET /v1/rigs``:
 the rig presets a request's skeleton may be mapped by."""
 
 from __future__ import annotations
@@ -30,7 +30,10 @@ def model_info(state: LoadedDep) -> dict:
     """Skeleton (joint names, parents, offsets in ``units``, up axis, End Sites, Euler orders), fps,
     clip length in frames, the model config, training data provenance (names, archives and adapters, any
     path reduced to its last part) and license, the model's parts (``keyframe_encoder`` and
-    ``latent_prior`` where present) and the in-betweening settings chosen for its keyframe encoder."""
+    ``latent_prior`` where present) and the in-betweening settings chosen for its keyframe encoder; and
+    ``cpu``: the server's CPU kind (``nemf_core.cpu``: model, isa, whether it has bfloat16 hardware)."""
+    from nemf_core.cpu import cpu_features
+
     meta, sk = state.metadata, state.skeleton
     return {
         "skeleton": {
@@ -43,6 +46,7 @@ def model_info(state: LoadedDep) -> dict:
             "euler_orders": list(sk.euler_orders),
         },
         **without_paths({name: meta.get(name) for name in SHOWN}),
+        "cpu": cpu_features().as_dict(),
     }
 
 

@@ -109,6 +109,9 @@ def test_info_command_prints_the_metadata(saved):
     assert result.exit_code == 0, result.output
     doc = json.loads(result.output)
     assert doc["config"]["decoder_width"] == TINY.decoder_width and "stats" not in doc
+    from nemf_core.cpu import cpu_features
+
+    assert doc["cpu"] == cpu_features().as_dict()  # this machine's CPU kind beside the checkpoint's
 
 
 def test_bundling_tolerates_last_bit_differences_between_two_builds_but_not_real_ones():

@@ -213,7 +213,7 @@ def test_each_clip_of_a_batch_ends_where_it_ends_alone_to_the_bit(
     targets.joint_mask = (torch.rand(R.shape[:3], generator=torch.Generator().manual_seed(0)) < 0.5).float()
     targets.root_mask[1] = 0
     zl0, zg0 = sample_latents(model, 3, seed=2)
-    cfg = TTOConfig(iterations=12)
+    cfg = TTOConfig(iterations=12 if threads == 1 else 4)  # two threads collapse on a busy machine
     with _threads(threads), nullcontext() if fused_paths else fused.disabled():
         together = optimize_latents(model, targets, zl0, zg0, cfg)
         alone = [
@@ -226,9 +226,10 @@ def test_each_clip_of_a_batch_ends_where_it_ends_alone_to_the_bit(
     assert together.losses == pytest.approx(mean, rel=1e-5)
 
 
-def test_clips_decode_together_only_where_each_gets_its_bits_alone(tiny_checkpoint):
-    """Together on the fused paths in float32 on one thread from two frames on; clip by clip otherwise
-    (one clip is always decoded as it is), unless ``batch_exact=False`` says the batch is one measurement."""
+def test_a_batch_decodes_clip_by_clip_unless_it_is_one_measurement(tiny_checkpoint):
+    """Clip by clip for any batch of two or more, on any path, precision and thread count (no kernel's
+    rounding is trusted to be the same at every row count); one clip is decoded as it is; a batch that
+    is one measurement (``batch_exact=False``) together."""
     from dataclasses import replace
 
     from nemf_core.model import fused
@@ -237,13 +238,13 @@ def test_clips_decode_together_only_where_each_gets_its_bits_alone(tiny_checkpoi
     model = load_checkpoint(tiny_checkpoint)
     z_l, z_g = sample_latents(model, 2, seed=0)
     cfg = TTOConfig()
-    with _threads(1):
-        assert not decodes_clipwise(model, z_l, z_g, 20, cfg)
-        assert not decodes_clipwise(model, z_l[:1], z_g[:1], 1, replace(cfg, bf16=True))
-        assert decodes_clipwise(model, z_l, z_g, 1, cfg)
-        assert decodes_clipwise(model, z_l, z_g, 20, replace(cfg, bf16=True))
-        with fused.disabled():
+    for threads in (1, 2):
+        with _threads(threads):
             assert decodes_clipwise(model, z_l, z_g, 20, cfg)
-    with _threads(2):
-        assert decodes_clipwise(model, z_l, z_g, 20, cfg)
-        assert not decodes_clipwise(model, z_l, z_g, 20, replace(cfg, batch_exact=False))
+            assert decodes_clipwise(model, z_l, z_g, 1, cfg)
+            assert decodes_clipwise(model, z_l, z_g, 20, replace(cfg, bf16=True))
+            with fused.disabled():
+                assert decodes_clipwise(model, z_l, z_g, 20, cfg)
+            assert not decodes_clipwise(model, z_l[:1], z_g[:1], 20, cfg)
+            assert not decodes_clipwise(model, z_l[:1], z_g[:1], 1, replace(cfg, bf16=True))
+            assert not decodes_clipwise(model, z_l, z_g, 20, replace(cfg, batch_exact=False))

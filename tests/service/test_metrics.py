@@ -29,6 +29,13 @@ def test_the_exposition_has_every_metric_after_one_job(client, backend):
     assert 'route="/v1/jobs/{job_id}"' in text  # templates, not concrete ids
     assert "nemf_workers_alive 1.0" in text and "nemf_queue_depth 0.0" in text
     assert "nemf_jobs_running 0.0" in text
+    from nemf_core.cpu import cpu_features
+
+    cpu = cpu_features()  # the server's CPU kind, as an info metric
+    assert (
+        f'nemf_cpu_info{{bf16_hardware="{str(cpu.bf16_hardware).lower()}",hardware_isa="{cpu.hardware_isa}",isa="{cpu.isa}"'
+        in text
+    )
     if backend == "postgres":  # busy workers are counted from the database
         assert "nemf_workers_busy 0.0" in text
     else:

@@ -223,8 +223,8 @@ def test_keyframes_in_centimetres_declared_as_metres_are_refused_with_a_hint(mod
 @pytest.mark.slow
 def test_a_batch_on_the_bundled_model_gives_each_set_its_result_alone_at_the_default_iterations():
     """Four different keyframe sets of 41 frames (poses of sampled motions) in-betweened together for
-    the default 600 iterations on the bundled model: each result is within 1e-4 cm (root) and 1e-3
-    degrees (every rotation) of the set's in-betweening alone. (Before the batch summed the clips'
+    the default 600 iterations on the bundled model: each result is, to the bit, the set's in-betweening
+    alone (on any CPU: the clips run in lockstep, each by the calls it gets alone). (Before the batch summed the clips'
     energies and encoded and decoded each clip as alone, these sets came out up to 0.60 cm and 2.7
     degrees from their results alone after 60 iterations, 0.72 cm and 3.3 degrees after 600.)"""
     from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
@@ -242,15 +242,8 @@ def test_a_batch_on_the_bundled_model_gives_each_set_its_result_alone_at_the_def
     for kf, out in zip(sets, together):
         alone = inbetween(model, kf)
         assert alone.num_frames == 41 and DEFAULT_ITERATIONS == 600
-        root_cm = 100 * np.linalg.norm(out.root_positions - alone.root_positions, axis=-1).max()
-        assert root_cm < 1e-4
-        assert np.degrees(rotation_angle(out.rotations, alone.rotations)) < 1e-3
-
-
-def rotation_angle(q1, q2):
-    """The largest angle (radians) between corresponding quaternions, 0 for equal ones (atan2 form)."""
-    d = quat_multiply(torch.from_numpy(q1), quat_conjugate(torch.from_numpy(q2)))
-    return float(2 * torch.atan2(d[..., 1:].norm(dim=-1), d[..., 0].abs()).max())
+        np.testing.assert_array_equal(out.root_positions, alone.root_positions)  # to the bit
+        np.testing.assert_array_equal(out.rotations, alone.rotations)
 
 
 @pytest.fixture(scope="module")

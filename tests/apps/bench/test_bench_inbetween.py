@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from nemf_apps.bench import inbetween as bench
 from nemf_apps.cli import app
+from nemf_core import cpu
 from nemf_core.model.checkpoint import load_checkpoint
 from nemf_core.motion.ops import drop_root, heading_angles
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
@@ -334,6 +335,7 @@ def test_the_command_compares_variants_and_writes_csv_and_json(tiny_dataset, tin
     ]
     r = run_cli(*common, *methods, "--csv", out)
     assert r.exit_code == 0, r.output
+    assert r.stdout.splitlines()[0] == f"cpu: {cpu.cpu_features().describe()}"
     assert "batches of 2, 1 threads, fp32 TTO" in r.stdout
     assert "NeMF slerp+1: start=slerp,iterations=1,lr=0.1; Three: start=auto,iterations=3,lr=0.1" in r.stdout
     assert "| NeMF slerp+1 | x" in r.stdout and "| Three | x" in r.stdout  # the ratio table
@@ -348,7 +350,8 @@ def test_the_command_compares_variants_and_writes_csv_and_json(tiny_dataset, tin
 
     r = run_cli(*common, "--protocols", "lafan1", "--iterations", 1, "--json")
     assert r.exit_code == 0, r.output
-    rows = json.loads(r.stdout)
+    rows = json.loads(r.stdout)  # the CPU line went to stderr
+    assert r.stderr.splitlines()[0] == f"cpu: {cpu.cpu_features().describe()}"
     assert [row["method"] for row in rows if row["transition"] == 5] == [
         "Zero-Vel",
         "Interp",

@@ -109,6 +109,9 @@ def test_the_command_prints_json(tiny_checkpoint, tiny_feature_ae, tiny_dataset)
     ]
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
-    res = json.loads(r.output)
+    from nemf_core import cpu
+
+    assert r.stderr.splitlines()[0] == f"cpu: {cpu.cpu_features().describe()}"  # stdout stays JSON
+    res = json.loads(r.stdout)
     assert res["fid"]["samples_vs_train"]["mean"] >= 0
     assert set(res["root_speed"]) == {"samples", "train"} and res["root_speed_ratio"] > 0

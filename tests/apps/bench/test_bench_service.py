@@ -172,6 +172,9 @@ def test_client_latency_without_a_count_sends_none_and_says_so(tiny_checkpoint, 
     r = runner.invoke(app, [*args, "--default-iterations", "--frames", "20"])
     assert r.exit_code == 0, r.output
     assert asked == {"runs": 2, "frames": 20, "iterations": None}
+    from nemf_core import cpu
+
+    assert r.output.splitlines()[0] == f"cpu: {cpu.cpu_features().describe()}"
     assert "in-betweening over HTTP, 20 frames" in r.output and "the model's default iterations" in r.output
     assert "client 1.50 s (median of 2: 1.50, 1.25), server 1.00 s" in r.output
 

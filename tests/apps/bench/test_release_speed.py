@@ -22,6 +22,7 @@ from nemf_apps.bench.release_speed import (
 )
 from nemf_apps.bench.tto_speed import make_step, step_flops, step_seconds
 from nemf_apps.cli import app
+from nemf_core import cpu
 from nemf_core.model.config import TINY
 
 FAKE = textwrap.dedent(
@@ -137,17 +138,26 @@ def tiny_model():
     return paper_model(TINY)
 
 
-def test_the_command_runs_the_comparison_against_a_fake_release(release_dir, monkeypatch):
-    directory, log = release_dir
+def against_fake_release(directory, monkeypatch, *args):
     monkeypatch.setattr(release_speed, "paper_model", lambda like=None: tiny_model())
-    r = CliRunner().invoke(
+    return CliRunner().invoke(
         app,
         [
             "bench", "speed", "--against-release", str(directory), "--release-python", sys.executable,
-            "--batches", "1,2", "--rounds", "2", "--iterations", "2", "--warm", "1", "--flops",
+            "--batches", "1,2", "--rounds", "2", "--iterations", "2", "--warm", "1", *args,
         ],
     )  # fmt: skip
+
+
+def test_the_command_runs_the_comparison_against_a_fake_release(release_dir, monkeypatch):
+    directory, log = release_dir
+    if cpu.cpu_features().bf16_hardware:
+        r = against_fake_release(directory, monkeypatch, "--flops", "--precisions", "fp32,bf16")
+    else:
+        with pytest.warns(cpu.EmulatedBf16Warning):
+            r = against_fake_release(directory, monkeypatch, "--flops", "--precisions", "fp32,bf16")
     assert r.exit_code == 0, r.output
+    assert r.output.splitlines()[0] == f"cpu: {cpu.cpu_features().describe()}"
     assert "release: torch fake" in r.output and "24-joint SMPL skeleton" in r.output
     rows = re.findall(
         r"^\| (\d) \| (decoder only|with the GMP) \| (\d) \| (fp32|bf16) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$",
@@ -157,8 +167,10 @@ def test_the_command_runs_the_comparison_against_a_fake_release(release_dir, mon
     assert len(rows) == 16 and {r[3] for r in rows} == {"fp32", "bf16"}  # our side in both precisions
     for _, case, b, _, rel, ours, ratio in rows:
         assert float(rel) == pytest.approx((8 if case == "with the GMP" else 4) * int(b))
-        # the ms are printed to 0.1: the printed ratio agrees with them within that rounding
-        assert float(ratio) == pytest.approx(float(rel) / float(ours), rel=0.02 + 0.06 / float(ours))
+        # the ms are printed to 0.1 and the ratio to 0.01: it agrees with them within that rounding
+        assert float(ratio) == pytest.approx(
+            float(rel) / float(ours), rel=0.02 + 0.06 / float(ours), abs=0.006
+        )
     summary = re.findall(
         r"^\| (decoder only|with the GMP) \| (\d) \| (?:fp32|bf16) \| [\d.]+ \| [\d.]+ \| ([\d.]+) \| ([\d.]+) - ([\d.]+) \|$",
         r.output,
@@ -170,6 +182,34 @@ def test_the_command_runs_the_comparison_against_a_fake_release(release_dir, mon
     )  # the flops table
     cmds = [e["cmd"] for e in read_log(log)]
     assert cmds[0] == "info" and cmds.count("time") == 8 and cmds.count("flops") == 4 and cmds[-1] == "quit"
+
+
+@pytest.mark.parametrize(("kind", "timed"), [("avx2", [False]), ("avx512", [False]), ("amx", [False, True])])
+def test_the_command_times_bf16_steps_by_default_only_on_bfloat16_hardware(
+    kind, timed, release_dir, monkeypatch, fake_cpu
+):
+    """Our side's step timer is asked for a bf16 step only where the (faked) CPU has bfloat16 hardware,
+    or where --precisions names bf16."""
+    from nemf_apps.bench import tto_speed
+
+    directory, log = release_dir
+    features = fake_cpu(kind)
+    asked = []
+
+    def recorded(model, case, batch, warm=3, iters=10, bf16=False):
+        asked.append(bf16)
+        return [0.001] * iters
+
+    monkeypatch.setattr(tto_speed, "step_seconds", recorded)
+    r = against_fake_release(directory, monkeypatch)
+    assert r.exit_code == 0, r.output
+    assert r.output.splitlines()[0] == f"cpu: {features.describe()}"
+    assert sorted(set(asked)) == timed and len(asked) == 2 * 2 * 2 * len(timed)  # rounds, cases, batches
+    ours = {row.split("|")[4].strip() for row in r.output.splitlines() if re.match(r"\| \d \|", row)}
+    assert ours == {"bf16" if b else "fp32" for b in timed}
+    asked.clear()
+    r = against_fake_release(directory, monkeypatch, "--precisions", "fp32")
+    assert r.exit_code == 0 and asked == [False] * 8 and "| bf16 |" not in r.output
 
 
 def test_the_command_rejects_bad_batches(release_dir):

@@ -141,6 +141,7 @@ def test_task_commands_run_on_one_torch_thread_unless_told(tmp_path, threads):
     import torch
 
     before = torch.get_num_threads()
+    torch.set_num_threads(3)  # not the count the command should set (the tests run on one thread)
     try:
         args = ["sample", str(tmp_path), "--count", "1"] + (["--threads", str(threads)] if threads else [])
         result = runner.invoke(app, args)

@@ -8,6 +8,9 @@ def test_model_describes_skeleton_rate_clip_and_license(client, tiny_checkpoint)
     assert sk["units"] == "m" and sk["up_axis"] == "y"
     assert body["fps"] == 30 and body["clip_length"] == 128
     assert body["config"]["z_local"] > 0 and "license" in body and body["data"]["adapter"] == "bandai-namco"
+    from nemf_core.cpu import ISAS, cpu_features
+
+    assert body["cpu"] == cpu_features().as_dict() and body["cpu"]["isa"] in ISAS  # the server's CPU
 
 
 def test_health_live_and_ready(client):
