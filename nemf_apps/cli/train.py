@@ -20,7 +20,11 @@ DataOpt = Annotated[
 OutOpt = Annotated[Path, typer.Option(help="run folder (re-running resumes from its state.pt)")]
 EpochsOpt = Annotated[int | None, typer.Option(help="total epochs (default: the config's)")]
 Bf16Opt = Annotated[
-    bool | None, typer.Option("--bf16/--no-bf16", help="bfloat16 autocast (default: the config's)")
+    bool | None,
+    typer.Option(
+        "--bf16/--no-bf16",
+        help="bfloat16 autocast (default: the config's; the default config uses it where the CPU has bfloat16 hardware, and asking for it elsewhere warns that it is emulated)",
+    ),
 ]
 DeviceOpt = Annotated[str, typer.Option(help="cpu, cuda or cuda:N")]
 MinutesOpt = Annotated[float | None, typer.Option(help="stop after this many minutes (resumable)")]
@@ -224,6 +228,74 @@ def keyframe_encoder(
     )
 
 
+@app.command("transition")
+def transition(
+    base: Annotated[
+        Path,
+        typer.Option(
+            help="checkpoint whose skeleton, fill and frame rate the model is for (the output bundles it)",
+            exists=True,
+            dir_okay=False,
+        ),
+    ],
+    data: DataOpt = Path("cache/bandai"),
+    out: OutOpt = Path("runs/transition"),
+    epochs: EpochsOpt = None,
+    steps: Annotated[int | None, typer.Option(min=1, help="stop after this many steps in all")] = None,
+    steps_per_epoch: Annotated[
+        int | None, typer.Option(min=1, help="steps between evaluations (default: one pass over the clips)")
+    ] = None,
+    batch_size: Annotated[int | None, typer.Option(min=1, help="windows per step")] = None,
+    lr: LrOpt = None,
+    bf16: Bf16Opt = None,
+    max_minutes: MinutesOpt = None,
+    seed: SeedOpt = None,
+    threads: ThreadsOpt = None,
+    mirror: MirrorOpt = None,
+    overrides: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="override a transition config field, e.g. --set width=128 (JSON values)"),
+    ] = None,
+) -> None:
+    """Train the transition model (in-betweening as a learned correction of interpolation) for a
+    checkpoint; OUT/best.safetensors holds the checkpoint with it, OUT/log.csv the losses."""
+    import torch
+
+    from nemf_core.model.checkpoint import read_metadata
+    from nemf_core.model.transition import TransitionConfig
+    from nemf_core.training.transition import TransitionRun, TransitionTrainConfig, train_transition
+
+    if threads:
+        torch.set_num_threads(threads)
+    with user_errors():
+        fields = {"max_frames": read_metadata(base)["clip_length"]}
+        known = sorted(TransitionConfig().to_dict())
+        for item in overrides or []:
+            key, sep, value = item.partition("=")
+            if not sep or key not in known:
+                raise typer.BadParameter(
+                    f"{item!r}: expected FIELD=VALUE with FIELD one of {known}", param_hint="--set"
+                )
+            fields[key] = json.loads(value)
+        changes = dict(
+            epochs=epochs,
+            steps=steps,
+            steps_per_epoch=steps_per_epoch,
+            batch_size=batch_size,
+            lr=lr,
+            bf16=bf16,
+            seed=seed,
+            mirror=mirror,
+        )
+        tcfg = TransitionTrainConfig(**{k: v for k, v in changes.items() if v is not None})
+        summary = train_transition(
+            TransitionRun(data, out, base, TransitionConfig(**fields), tcfg, max_minutes, log=typer.echo)
+        )
+    keys = ("resumed_from", "steps_done", "best_val", "parameters")
+    fill = {"val_fill_total": summary["val_fill"]["total"], "val_fill_pose": summary["val_fill"]["pose"]}
+    typer.echo(json.dumps({**{k: summary[k] for k in keys}, **fill}))
+
+
 @app.command("latent-prior")
 def latent_prior(
     checkpoint: Annotated[Path, typer.Option(help="checkpoint with a prior", exists=True, dir_okay=False)],
@@ -338,11 +410,17 @@ def feature_ae(
 
     from nemf_apps.fid.model import FeatureAEConfig
     from nemf_apps.fid.training import FeatureAETrainConfig, train_feature_ae
+    from nemf_core.cpu import use_bf16
 
     if threads:
         torch.set_num_threads(threads)
     tcfg = FeatureAETrainConfig(
-        epochs=epochs, batch_size=batch_size, lr=lr, bf16=bf16, seed=seed, max_minutes=max_minutes
+        epochs=epochs,
+        batch_size=batch_size,
+        lr=lr,
+        bf16=use_bf16(True, "feature-ae training") if bf16 else False,
+        seed=seed,
+        max_minutes=max_minutes,
     )
     with user_errors():
         summary = train_feature_ae(data, out, FeatureAEConfig(), tcfg, half=half, log=typer.echo)

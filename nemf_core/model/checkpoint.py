@@ -3,8 +3,15 @@
 The metadata (``nemf`` key of the safetensors header) holds the model config, the skeleton (names,
 parents, offsets), the skeleton profile, normalization statistics, fps, clip length, training data
 provenance and license, validation metrics and the commit that trained it. Weights are stored under
-``prior.``, ``gmp.`` and, optionally, ``keyframe_encoder.``; a file may hold any of the parts. Loading reads tensors and JSON only:
-nothing is unpickled.
+``prior.``, ``gmp.`` and, optionally, ``keyframe_encoder.``, ``latent_prior.`` and ``transition.``; a file
+may hold any of the parts. Loading reads tensors and JSON only: nothing is unpickled.
+
+The optional transition model (``model.transition``, in-betweening in pose space) is rebuilt from the
+``transition_config`` metadata (``TransitionConfig.to_dict()``: width, layers, heads, feedforward,
+dropout, max_frames, key_distance_clip) with the checkpoint's skeleton (joints) and profile (contact
+joints); its training settings and validation metrics sit under ``train_config["transition"]`` and
+``metrics["transition"]``. :func:`add_transition` adds one to any checkpoint, ``bundle_checkpoints``
+(``transition_path``) to a bundle.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from nemf_core.model.keyframe_encoder import KeyframeEncoder
 from nemf_core.model.latent_prior import LatentGaussian
 from nemf_core.model.normalizer import STAT_NAMES, Normalizer
 from nemf_core.model.prior import NeMFPrior
+from nemf_core.model.transition import TransitionConfig, TransitionModel
 from nemf_core.motion.profile import SkeletonProfile
 from nemf_core.motion.skeleton import Skeleton
 
@@ -34,9 +42,10 @@ FORMAT = "nemf-checkpoint"
 VERSION = 1
 PARTS = ("prior", "gmp")
 """The parts every task needs; a checkpoint without them is loaded only for what it has."""
-OPTIONAL_PARTS = ("keyframe_encoder", "latent_prior")
-"""Loaded where present: the keyframe encoder (in-betweening starts from its latents) and the latent
-Gaussian sampling draws from (``model.latent_prior``)."""
+OPTIONAL_PARTS = ("keyframe_encoder", "latent_prior", "transition")
+"""Loaded where present: the keyframe encoder (in-betweening starts from its latents), the latent
+Gaussian sampling draws from (``model.latent_prior``) and the transition model (``model.transition``,
+in-betweening in pose space; loaded whatever ``parts`` asks for, as it needs no other network)."""
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "default.safetensors"
 
 
@@ -53,6 +62,7 @@ class NeMFModel:
     metadata: dict
     keyframe_encoder: KeyframeEncoder | None = None
     latent_prior: LatentGaussian | None = None
+    transition: TransitionModel | None = None
 
     @property
     def fps(self) -> float:
@@ -115,13 +125,22 @@ def save_checkpoint(
     prior: NeMFPrior | None = None,
     gmp: GlobalMotionPredictor | None = None,
     keyframe_encoder: KeyframeEncoder | None = None,
+    transition: TransitionModel | None = None,
 ) -> Path:
-    """Write weights of the given parts and ``metadata`` (which must hold config, skeleton, profile, stats)."""
+    """Write weights of the given parts and ``metadata`` (which must hold config, skeleton, profile, stats;
+    a transition model's config is added as ``transition_config``)."""
     for key in ("config", "skeleton", "profile", "stats"):
         if key not in metadata:
             raise CheckpointError(f"checkpoint metadata needs {key!r}")
     tensors = {}
-    parts = (("prior", prior), ("gmp", gmp), ("keyframe_encoder", keyframe_encoder))
+    if transition is not None:
+        metadata = {**metadata, "transition_config": transition.cfg.to_dict()}
+    parts = (
+        ("prior", prior),
+        ("gmp", gmp),
+        ("keyframe_encoder", keyframe_encoder),
+        ("transition", transition),
+    )
     for name, module in parts:
         if module is not None:
             for k, v in module.state_dict().items():
@@ -190,6 +209,9 @@ def load_checkpoint(
     if "latent_prior" in meta["parts"] and "prior" in parts:
         modules.append(("latent_prior", LatentGaussian(config.z_local, config.z_global)))
         parts = (*parts, "latent_prior")
+    if "transition" in meta["parts"]:
+        modules.append(("transition", build_transition(meta, skeleton, profile)))
+        parts = (*parts, "transition")
     for name, module in modules:
         if name in parts:
             state = {k[len(name) + 1 :]: v.float() for k, v in tensors.items() if k.startswith(name + ".")}
@@ -206,7 +228,55 @@ def load_checkpoint(
         meta,
         loaded.get("keyframe_encoder"),
         loaded.get("latent_prior"),
+        loaded.get("transition"),
     )
+
+
+def build_transition(meta: dict, skeleton: Skeleton, profile: SkeletonProfile) -> TransitionModel:
+    """An untrained transition model of the size a checkpoint's ``transition_config`` metadata names."""
+    if "transition_config" not in meta:
+        raise CheckpointError("a checkpoint with a transition part needs 'transition_config' metadata")
+    cfg = TransitionConfig.from_dict(meta["transition_config"])
+    return TransitionModel(cfg, skeleton.num_joints, len(profile.contact_joints))
+
+
+def _transition_tensors(transition: TransitionModel, half: bool) -> dict[str, torch.Tensor]:
+    """``transition.``-prefixed CPU copies of a transition model's weights (float16 with ``half``)."""
+    out = {}
+    for k, v in transition.state_dict().items():
+        v = v.detach().to("cpu").contiguous().clone()
+        out[f"transition.{k}"] = v.half() if half and v.is_floating_point() else v
+    return out
+
+
+def add_transition(
+    checkpoint: str | Path,
+    transition: TransitionModel,
+    out: str | Path,
+    half: bool = False,
+    train_config: dict | None = None,
+    metrics: dict | None = None,
+) -> Path:
+    """Write ``out``: ``checkpoint`` (every part and its metadata, unchanged) with ``transition`` as its
+    transition part (replacing one it had), its config as ``transition_config``, and ``train_config``
+    and ``metrics`` under ``"transition"`` in those metadata entries. ``half`` stores its weights as
+    float16 (loaded back into float32). ``out`` may be ``checkpoint``."""
+    meta = read_metadata(checkpoint)
+    sk = Skeleton.from_dict(meta["skeleton"])
+    if transition.num_joints != sk.num_joints:
+        raise CheckpointError(
+            f"a transition model for {transition.num_joints} joints; {checkpoint} has {sk.num_joints}"
+        )
+    tensors = {k: v for k, v in load_file(str(checkpoint)).items() if not k.startswith("transition.")}
+    tensors.update(_transition_tensors(transition, half))
+    meta["parts"] = [p for p in meta["parts"] if p != "transition"] + ["transition"]
+    meta["transition_config"] = transition.cfg.to_dict()
+    if train_config is not None:
+        meta["train_config"] = {**meta.get("train_config", {}), "transition": train_config}
+    if metrics is not None:
+        meta["metrics"] = {**meta.get("metrics", {}), "transition": metrics}
+    meta["commits"] = {**meta.get("commits", {}), "transition": git_commit()}
+    return write_safetensors(out, tensors, meta)
 
 
 def stats_to_json(stats: dict[str, np.ndarray]) -> dict[str, list]:
@@ -231,6 +301,22 @@ def _same(a, b, tol: float = 1e-9) -> bool:
     return a == b
 
 
+def _bundled_transition(path: str | Path, meta: dict) -> dict[str, torch.Tensor]:
+    """The ``transition.`` tensors of checkpoint ``path``, checked against a bundle's metadata ``meta``,
+    which takes its transition config, training settings and metrics."""
+    c = read_metadata(path)
+    if "transition" not in c["parts"]:
+        raise CheckpointError(f"{path} has no transition model")
+    for key in ("skeleton", "profile", "stats", "fps", "clip_length"):
+        if not _same(c[key], meta[key]):
+            raise CheckpointError(f"{path}: its transition model was trained for another {key}")
+    meta["transition_config"] = c["transition_config"]
+    for key in ("metrics", "train_config", "commits"):
+        if "transition" in c.get(key, {}):
+            meta[key] = {**meta.get(key, {}), "transition": c[key]["transition"]}
+    return {k: v for k, v in load_file(str(path)).items() if k.startswith("transition.")}
+
+
 def bundle_checkpoints(
     prior_path: str | Path,
     gmp_path: str | Path,
@@ -238,13 +324,16 @@ def bundle_checkpoints(
     half: bool = False,
     keyframe_encoder_path: str | Path | None = None,
     inbetween: dict | None = None,
+    transition_path: str | Path | None = None,
 ) -> Path:
     """One checkpoint with the prior of one file and the GMP of another, which must share skeleton,
     statistics and config (except the GMP's own sizes, ``gmp_*``, taken from the GMP's file); metadata merges their training configs and metrics.
     ``keyframe_encoder_path``: a checkpoint whose keyframe encoder joins the bundle (it must have been
     trained on this prior: its file's prior weights must equal the bundle's); ``inbetween``: the
     in-betweening settings chosen for it (``tasks.inbetween.INBETWEEN_SETTINGS``: iterations, lr,
-    contact), stored as the ``inbetween`` metadata. ``half`` stores network
+    contact), stored as the ``inbetween`` metadata; ``transition_path``: a checkpoint whose transition
+    model joins the bundle (it must share the bundle's skeleton, profile and statistics, which its fill
+    reads). ``half`` stores network
     weights as float16 (half the size; they are loaded back into float32), normalization buffers as float32."""
     a, b = read_metadata(prior_path), read_metadata(gmp_path)
     if "prior" not in a["parts"] or "gmp" not in b["parts"]:
@@ -292,6 +381,9 @@ def bundle_checkpoints(
         parts.append("keyframe_encoder")
     elif inbetween:
         raise CheckpointError("in-betweening settings belong with a keyframe encoder (--keyframe-encoder)")
+    if transition_path is not None:
+        tensors.update(_bundled_transition(transition_path, meta))
+        parts.append("transition")
     if half:
         tensors = {
             k: v.half() if v.is_floating_point() and ".normalizer." not in k else v
