@@ -178,6 +178,14 @@ class InbetweenRequest(OutputOptions):
         description="where the optimization starts: the keyframe encoder's latents (auto, where the model "
         "has one) or the prior's encoding of the SLERP fill (slerp, the paper's start)",
     )
+    method: Literal["nemf", "transition", "transition+nemf"] = Field(
+        "nemf",
+        description="how the frames between keys are made: nemf (the NeMF field's latents optimized "
+        "against the keys), transition (the model's transition model alone: a learned correction of "
+        "SLERP/LERP in pose space, no optimization) or transition+nemf (the transition model's result "
+        "refined by the optimization); the transition methods need a model with a transition model "
+        "(GET /v1/model: parts) and keyframes at the model's rate of at most its clip length",
+    )
     contact_weight: float | None = Field(
         None,
         ge=0,

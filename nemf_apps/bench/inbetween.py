@@ -44,6 +44,7 @@ from nemf_core.motion.ops import heading_angles, up_index, yaw_matrix
 from nemf_core.motion.skeleton import Skeleton, unit_factor
 from nemf_core.optimization import TTOConfig
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
+from nemf_core.tasks.inbetween import METHODS as INBETWEEN_METHODS
 from nemf_core.tasks.inbetween import STARTS, default_config, inbetween_tensors
 
 WINDOW, OFFSET, CONTEXT = 65, 40, 10
@@ -220,10 +221,14 @@ def nemf_completion(
     progress: Callable[[int], None] | None = None,
     start: str = "auto",
     foot_lock: bool = False,
+    method: str = "nemf",
 ) -> Completion:
     """NeMF in-betweening (test-time optimization of ``config.iterations`` from ``start``, one of STARTS,
-    then a foot lock where ``foot_lock``) in batches of ``batch_size``."""
+    then a foot lock where ``foot_lock``) in batches of ``batch_size``; ``method`` (``tasks.inbetween.
+    METHODS``): or the transition model alone, or refined by the optimization."""
     extra = {"foot_lock": True} if foot_lock else {}  # passed only when asked for
+    if method != "nemf":
+        extra["method"] = method
 
     def complete(quats, root, rotation_mask, root_mask):
         outs = []
@@ -243,7 +248,7 @@ def nemf_completion(
 
 # ---------------------------------------------------------------- method specs
 
-SPEC_KEYS = ("start", "iterations", "lr", "contact", "lock", "checkpoint", "label")
+SPEC_KEYS = ("method", "start", "iterations", "lr", "contact", "lock", "checkpoint", "label")
 """The keys of a NeMF variant's spec."""
 
 
@@ -258,6 +263,7 @@ class MethodSpec:
 
     text: str
     kind: str = "NeMF"
+    method: str | None = None
     start: str | None = None
     iterations: int | None = None
     lr: float | None = None
@@ -269,7 +275,8 @@ class MethodSpec:
 
 def parse_method(text: str) -> MethodSpec:
     """A method spec: ``Interp``, ``Zero-Vel``, ``NeMF`` (the defaults), or comma-separated ``key=value``
-    pairs of a NeMF variant, keys :data:`SPEC_KEYS`: ``start=auto|encoder|slerp``, ``iterations=N``,
+    pairs of a NeMF variant, keys :data:`SPEC_KEYS`: ``method=nemf|transition|transition+nemf``
+    (``tasks.inbetween.METHODS``), ``start=auto|encoder|slerp``, ``iterations=N``,
     ``lr=X`` (TTOConfig.lr), ``contact=W`` (TTOConfig.lambda_contact; unset keys take the model's
     in-betweening defaults, ``tasks.inbetween.default_config``), ``lock=0|1`` (foot lock afterwards),
     ``checkpoint=PATH``, ``label=TEXT``. MethodSpecError names the spec and the bad key."""
@@ -302,6 +309,10 @@ def _spec_value(text: str, key: str, value: str):
     if key == "start":
         if value not in STARTS:
             raise bad(" or ".join(STARTS))
+        return value
+    if key == "method":
+        if value not in INBETWEEN_METHODS:
+            raise bad(" or ".join(INBETWEEN_METHODS))
         return value
     if key == "iterations":
         try:
@@ -340,6 +351,7 @@ class Variant:
     lock: bool = False
     checkpoint: Path | None = None
     """The checkpoint file where not the command's default (None: the default)."""
+    method: str = "nemf"
 
     @property
     def is_nemf(self) -> bool:
@@ -351,6 +363,8 @@ class Variant:
             return self.label
         assert self.config is not None
         parts = [f"start={self.start}", f"iterations={self.config.iterations}", f"lr={self.config.lr:g}"]
+        if self.method != "nemf":
+            parts.insert(0, f"method={self.method}")
         if self.config.lambda_contact:
             parts.append(f"contact={self.config.lambda_contact:g}")
         if self.lock:
@@ -394,6 +408,12 @@ def resolve_methods(
         own = spec.checkpoint is not None and checkpoint_key(spec.checkpoint) != default_key
         model = model_of(spec.checkpoint if own else checkpoint)
         start = spec.start or "auto"
+        method = spec.method or "nemf"
+        if method != "nemf" and getattr(model, "transition", None) is None:
+            name = checkpoint_key(spec.checkpoint if own else checkpoint).name
+            raise MethodSpecError(
+                f"method {spec.text!r}: method={method}, but {name} has no transition model"
+            )
         if start == "encoder" and model.keyframe_encoder is None:
             name = checkpoint_key(spec.checkpoint if own else checkpoint).name
             raise MethodSpecError(f"method {spec.text!r}: start=encoder, but {name} has no keyframe encoder")
@@ -407,8 +427,10 @@ def resolve_methods(
             cfg = replace(cfg, lr=spec.lr)
         label = spec.label
         if label is None:
-            label = "NeMF"
-            if spec.start is not None or spec.iterations is not None:
+            label = {"transition": "Transition", "transition+nemf": f"Transition+NeMF {n}"}.get(
+                method, "NeMF"
+            )
+            if method == "nemf" and (spec.start is not None or spec.iterations is not None):
                 label += f" {start}+{n}"
             if spec.lr is not None:
                 label += f" lr{spec.lr:g}"
@@ -418,7 +440,9 @@ def resolve_methods(
                 label += "+lock"
             if own:
                 label += f" ({spec.checkpoint.stem})"
-        out.append(Variant(label, spec, model, cfg, start, spec.lock, spec.checkpoint if own else None))
+        out.append(
+            Variant(label, spec, model, cfg, start, spec.lock, spec.checkpoint if own else None, method)
+        )
     seen: dict[str, str] = {GROUND_TRUTH: "the ground-truth rows"}
     for v in out:
         if v.label in seen:
@@ -445,7 +469,8 @@ def completions(
             continue
         assert v.model is not None and v.config is not None
         report = None if progress is None else (lambda k, label=v.label: progress(label, k))
-        out[v.label] = make(v.model, v.config, batch_size, report, v.start, v.lock)
+        extra = {} if v.method == "nemf" else {"method": v.method}
+        out[v.label] = make(v.model, v.config, batch_size, report, v.start, v.lock, **extra)
     return out
 
 

@@ -108,14 +108,15 @@ def rig_nemf_completion(
     progress: Callable[[int], None] | None = None,
     start: str = "auto",
     foot_lock: bool = False,
+    method: str = "nemf",
     *,
     rig: Skeleton,
     fps: float,
 ) -> Completion:
     """NeMF in-betweening of windows on ``rig`` at ``fps`` (root in metres) as a user would run it:
     :func:`inbetween_batch` of their keys on the rig in batches of ``batch_size`` (``config``, ``start``
-    and ``foot_lock`` as in ``bench.inbetween.nemf_completion``); every key is checked to come back
-    exactly (:func:`check_keys`)."""
+    ``foot_lock`` and ``method`` as in ``bench.inbetween.nemf_completion``); every key is checked to
+    come back exactly (:func:`check_keys`)."""
     to_m = unit_factor(rig.units, "m")
 
     def complete(quats, root, rotation_mask, root_mask):
@@ -123,7 +124,12 @@ def rig_nemf_completion(
         q_out, p_out = [], []
         for i in range(0, len(sets), batch_size):
             motions = inbetween_batch(
-                model, sets[i : i + batch_size], config=config, start=start, foot_lock=foot_lock
+                model,
+                sets[i : i + batch_size],
+                config=config,
+                start=start,
+                foot_lock=foot_lock,
+                method=method,
             )
             q_out += [torch.from_numpy(m.rotations) for m in motions]
             p_out += [torch.from_numpy(m.root_positions * to_m) for m in motions]
@@ -142,8 +148,10 @@ def rig_scoring(model: NeMFModel, name: str, fps: float = RIG_FPS) -> Scoring:
         raise ValueError(f"the rig's frame rate must be a positive number, got {fps}")
     rig = stock_rig(model, name)
 
-    def nemf(m, config, batch_size=64, progress=None, start="auto", foot_lock=False) -> Completion:
-        return rig_nemf_completion(m, config, batch_size, progress, start, foot_lock, rig=rig, fps=fps)
+    def nemf(m, config, batch_size=64, progress=None, start="auto", foot_lock=False, method="nemf"):
+        return rig_nemf_completion(
+            m, config, batch_size, progress, start, foot_lock, method, rig=rig, fps=fps
+        )
 
     return Scoring(
         rig,

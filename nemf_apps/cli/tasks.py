@@ -152,6 +152,13 @@ def inbetween(
             "encoder, or slerp (the prior's encoding of the SLERP fill)"
         ),
     ] = "auto",
+    method: Annotated[
+        str,
+        typer.Option(
+            help="nemf (the NeMF optimization), transition (the checkpoint's transition model alone) or "
+            "transition+nemf (its result refined by the optimization)"
+        ),
+    ] = "nemf",
     foot_lock: Annotated[
         bool, typer.Option("--foot-lock/--no-foot-lock", help="pin planted feet afterwards (two-bone IK)")
     ] = False,
@@ -177,12 +184,13 @@ def inbetween(
         use_threads(threads)
         from nemf_core.io import keyframes as kfio
         from nemf_core.model.checkpoint import load_checkpoint
-        from nemf_core.tasks.inbetween import default_iterations, uses_encoder
+        from nemf_core.tasks.inbetween import check_method, default_iterations, uses_encoder
         from nemf_core.tasks.inbetween import inbetween as run
 
         model = load_checkpoint(checkpoint)
         uses_encoder(model, start)  # an unknown start, or encoder without one, fails before any work
-        n = default_iterations(model) if iterations is None else iterations
+        check_method(model, method)  # likewise an unknown method, or a transition one without the model
+        n = 0 if method == "transition" else default_iterations(model) if iterations is None else iterations
         # any rate; longer than a clip: in windows; on the document's own rig when it has a skeleton
         kf = kfio.load(keyframes, keyframe_skeleton(keyframes, model.skeleton))
         with progress_bar(n) as progress:
@@ -195,11 +203,20 @@ def inbetween(
                 foot_lock=foot_lock,
                 contact_weight=contact_weight,
                 rig=rig_map,
+                method=method,
             )
         save_result(out, dst, out_opts)
+    how = {
+        "transition": " by the transition model",
+        "transition+nemf": f", {n} iterations from the transition model's result",
+    }.get(method)
+    if how is None:
+        how = f", {n} iterations" + (
+            " from the keyframe encoder" if uses_encoder(model, start) else " from the SLERP fill"
+        )
     typer.echo(
-        f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes, {n} iterations"
-        + (" from the keyframe encoder" if uses_encoder(model, start) else " from the SLERP fill")
+        f"{keyframes} -> {dst}: {out.num_frames} frames through {len(kf.frames)} keyframes"
+        + how
         + (", feet locked" if foot_lock else "")
     )
 

@@ -114,6 +114,17 @@ def _pca_3d(x: np.ndarray) -> np.ndarray:
     return np.pad(proj, ((0, 0), (0, 3 - proj.shape[1])))
 
 
+def warm_up() -> None:
+    """Compile UMAP's numba kernels into numba's on-disk cache with one small projection, so that the
+    first real ``nemf latent-map`` (and the compiled-path test) does not wait for the compiler (about
+    25 s on the AMX machine, 2.5 minutes on the AVX2 one). ``.ci/run`` calls it after installing."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    project_3d([rng.normal(size=(8, 16)) + 5 * k for k in range(2)], seed=0)
+    project_3d([rng.normal(size=(5, 16))])
+
+
 def project_3d(
     latents: Sequence[np.ndarray],
     seed: int = 0,

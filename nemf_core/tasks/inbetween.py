@@ -39,6 +39,21 @@ STARTS = ("auto", "encoder", "slerp")
 encoding of the SLERP/LERP fill) or ``auto`` (the encoder where the checkpoint has one)."""
 
 
+METHODS = ("nemf", "transition", "transition+nemf")
+"""How the frames between keys are made: ``nemf`` (the NeMF field's latents optimized against the keys,
+from the start ``start`` names), ``transition`` (the checkpoint's transition model alone: a correction of
+SLERP/LERP in pose space, ``model.transition``), ``transition+nemf`` (the transition model's result as the
+optimization's start: the prior's encoding of it, then optimized against the keys)."""
+
+
+def check_method(model: NeMFModel, method: str) -> None:
+    """TaskInputError unless ``method`` is one of METHODS that this checkpoint can run."""
+    if method not in METHODS:
+        raise TaskInputError(f"method must be one of {list(METHODS)}, got {method!r}")
+    if method != "nemf" and getattr(model, "transition", None) is None:
+        raise TaskInputError(f"method={method!r}: this checkpoint has no transition model")
+
+
 INBETWEEN_SETTINGS = {"iterations": "iterations", "lr": "lr", "contact": "lambda_contact"}
 """The checkpoint's ``inbetween`` metadata keys (chosen with ``nemf bench inbetween`` for its keyframe
 encoder) and the TTOConfig fields they set."""
@@ -106,6 +121,7 @@ def inbetween_tensors(
     fill: tuple[torch.Tensor, torch.Tensor] | None = None,
     foot_lock: bool = False,
     rendering: Rendering | None = None,
+    method: str = "nemf",
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """In-between B clips of the same length T <= the model's clip at the model's frame rate, on its
     skeleton, in metres, in any world frame: (quats (B, T, J, 4), root (B, T, 3)) as in
@@ -117,13 +133,34 @@ def inbetween_tensors(
     comes out as it does alone. ``callback`` gets the mean of the clips' losses, ``clip_callback`` each
     clip's own (``optimize_latents``). ``fill``: the (quats, root) fill to start from, if computed
     already (a window of a longer fill, :func:`inbetween_long_tensors`). ``foot_lock`` pins the feet
-    the GMP predicts planted afterwards (:func:`lock_feet`), keeping every given value.
+    the GMP predicts planted afterwards (:func:`lock_feet`), keeping every given value. ``method``
+    (METHODS): with ``transition`` the transition model's result is returned (no optimization, at the
+    model's rate only); with ``transition+nemf`` it is the fill the optimization starts from.
     """
     B, T, J = quats.shape[:3]
     if T > model.clip_length:
         raise TaskInputError(f"length {T} is more than the model's clip of {model.clip_length} frames")
-    fills = [None] * B if fill is None else list(zip(*(x.split(1) for x in fill)))
+    check_method(model, method)
     keys = [_own(x) for x in (quats, root, rotation_mask, root_mask)]
+    if method == "transition":
+        if rendering is not None:
+            raise TaskInputError("method='transition' runs at the model's frame rate only")
+        from nemf_core.model.transition import transition_fill
+
+        outs = []
+        for clip in zip(*keys):
+            q, p, _ = transition_fill(model, *clip)
+            outs.append((lock_feet(model, q, p, clip[2]) if foot_lock else q, p))
+        return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
+    if method == "transition+nemf":
+        from nemf_core.model.transition import transition_fill
+
+        if fill is not None:
+            raise TaskInputError("method='transition+nemf' makes its own fill")
+        fills = [transition_fill(model, *clip)[:2] for clip in zip(*keys)]
+        start = "slerp"  # the prior's encoding of the fill: here the transition model's result
+    else:
+        fills = [None] * B if fill is None else list(zip(*(x.split(1) for x in fill)))
     starts = [_prepare_clip(model, *clip, start, fills[b]) for b, clip in enumerate(zip(*keys))]
     local_R, canon_p, z_l, z_g = (torch.cat(part) for part in zip(*(s[:4] for s in starts)))
     if config.iterations > 0:
@@ -386,6 +423,7 @@ def inbetween(
     foot_lock: bool = False,
     contact_weight: float | None = None,
     rig: Rig = "auto",
+    method: str = "nemf",
 ) -> Motion:
     """The full motion of ``keyframes.length`` frames through the keyframes, in the keyframes' units,
     after ``iterations`` TTO steps (None: ``config.iterations``, else the model's
@@ -393,7 +431,10 @@ def inbetween(
     ``start`` says (STARTS); ``foot_lock`` pins planted feet afterwards (:func:`lock_feet`). Keyframes
     longer than the model's clip are in-betweened in overlapping windows (:func:`inbetween_long_tensors`);
     keyframes at another frame rate are aimed at on the model's grid and the result rendered at theirs
-    (``tasks.keyframe_rate``); keyframes on another rig come back on it (``rig``, :func:`inbetween_batch`)."""
+    (``tasks.keyframe_rate``); keyframes on another rig come back on it (``rig``, :func:`inbetween_batch`).
+    ``method`` (METHODS): the NeMF optimization, the transition model alone, or the transition model
+    refined by the NeMF optimization (those two need a checkpoint with a transition model, and run on
+    keyframes at the model's rate of at most its clip length)."""
     return inbetween_batch(
         model,
         [keyframes],
@@ -405,6 +446,7 @@ def inbetween(
         foot_lock=foot_lock,
         contact_weight=contact_weight,
         rig=rig,
+        method=method,
     )[0]
 
 
@@ -420,6 +462,7 @@ def inbetween_batch(
     foot_lock: bool = False,
     contact_weight: float | None = None,
     rig: Rig = "auto",
+    method: str = "nemf",
 ) -> list[Motion]:
     """:func:`inbetween` of several keyframe sets of one length in one batched optimization (the
     throughput of B windows together is well above B windows one after another). Each result is, bit for
@@ -457,6 +500,7 @@ def inbetween_batch(
         start,
         foot_lock,
         contact_weight,
+        method,
     )
     return [
         out if b is None else b.restore_keys(b.from_model(out), kf).to_units(kf.units)
@@ -475,10 +519,12 @@ def _inbetween_on_model(
     start: str,
     foot_lock: bool,
     contact_weight: float | None,
+    method: str = "nemf",
 ) -> list[Motion]:
     """:func:`inbetween_batch` of sets on the model's skeleton, of one length and rate."""
     for kf in keyframe_sets:
         model.check_skeleton(kf.skeleton)
+    check_method(model, method)
     cfg = task_config(config, iterations, default_config(model))
     if contact_weight is not None:  # the foot-contact term's weight (None: the config's)
         cfg = replace(cfg, lambda_contact=contact_weight)
@@ -489,7 +535,13 @@ def _inbetween_on_model(
         rendering = Rendering(fps, *given)
         given = _dense_keys([keyframes_at_rate(kf, model.fps) for kf in keyframe_sets])
     long = given[0].shape[1] > model.clip_length  # in overlapping windows
+    if method != "nemf" and (long or rendering is not None):
+        raise TaskInputError(
+            f"method={method!r} takes keyframes at the model's {model.fps:g} fps of at most "
+            f"{model.clip_length} frames; method='nemf' takes any rate and length"
+        )
     complete = inbetween_long_tensors if long else inbetween_tensors
+    extra = {} if method == "nemf" else {"method": method}
     out_q, out_p = complete(
         model,
         *given,
@@ -500,6 +552,7 @@ def _inbetween_on_model(
         start,
         foot_lock=foot_lock,
         rendering=rendering,
+        **extra,
     )
     results = []
     for b, kf in enumerate(keyframe_sets):

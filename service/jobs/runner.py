@@ -58,6 +58,7 @@ def run_job(
             callback=progress,
             should_stop=should_stop,
             start=opts.get("start", "auto"),
+            method=opts.get("method", "nemf"),
             foot_lock=opts.get("foot_lock", False),
             contact_weight=opts.get("contact_weight"),
             rig=rig,

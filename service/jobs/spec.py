@@ -44,7 +44,7 @@ MOTION_INPUTS = {
 def batch_key(spec: dict) -> tuple | None:
     """Jobs with equal keys can run in one batched optimization; None: this job runs alone. Only
     in-betweenings batch: same keyframe length and rate, iteration count (None: the model's default),
-    start, foot lock, contact weight and rig map (other kinds are one clip of their own length, or no
+    start, method, foot lock, contact weight and rig map (other kinds are one clip of their own length, or no
     optimization). Each job of a batch keeps its own skeleton and output options."""
     if spec.get("kind") != "inbetween":
         return None
@@ -60,6 +60,7 @@ def batch_key(spec: dict) -> tuple | None:
         fps if isinstance(fps, (int, float)) and not isinstance(fps, bool) else None,
         opts.get("iterations"),
         opts.get("start", "auto"),
+        opts.get("method", "nemf"),
         bool(opts.get("foot_lock")),
         opts.get("contact_weight"),
         json.dumps(opts.get("rig", "auto"), sort_keys=True),

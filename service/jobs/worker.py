@@ -181,6 +181,7 @@ def execute_batch(
             should_stop=should_stop,
             clip_callback=progress,
             start=opts.get("start", "auto"),
+            method=opts.get("method", "nemf"),
             foot_lock=opts.get("foot_lock", False),
             contact_weight=opts.get("contact_weight"),
             rig=opts.get("rig", "auto"),

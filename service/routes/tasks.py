@@ -79,6 +79,7 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
                 )
             if not value.skeleton.same_rig(state.skeleton):
                 resolve_rig(value.skeleton, state.skeleton, rig)  # RigMapError -> 422
+            _check_method(state, opts.get("method", "nemf"), value, frames)
         elif isinstance(value, Skeleton):  # a sampling job's target rig
             resolve_rig(value, state.skeleton, rig)
         elif isinstance(value, Motion):
@@ -91,6 +92,22 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
         opts["iterations"] = min(FitConfig().iterations_for(decoded["motion"].num_frames), s.max_iterations)
     if opts.get("iterations", 0) > s.max_iterations:
         raise invalid("iterations", f"{opts['iterations']} is more than the limit of {s.max_iterations}")
+
+
+def _check_method(state: ServiceState, method: str, keyframes: Keyframes, frames: int) -> None:
+    """422 for a transition method (``tasks.inbetween.METHODS``) that this model or these keyframes
+    cannot take: a model without a transition model, keys at another rate or longer than a clip."""
+    if method == "nemf":
+        return
+    if "transition" not in state.metadata.get("parts", []):
+        raise invalid("method", f"{method!r} needs a model with a transition model; this one has none")
+    fps, clip = float(state.metadata["fps"]), int(state.metadata["clip_length"])
+    if keyframes.fps != fps or frames > clip:
+        raise invalid(
+            "method",
+            f"{method!r} takes keyframes at the model's {fps:g} fps of at most {clip} frames; these are "
+            f"{keyframes.length} at {keyframes.fps:g} fps (method 'nemf' takes any rate and length)",
+        )
 
 
 def _checked_hash(state: ServiceState, spec: dict) -> str:

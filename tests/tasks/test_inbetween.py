@@ -388,3 +388,58 @@ def test_a_contact_weight_changes_the_result_and_none_keeps_the_models(model, tr
     assert not np.array_equal(
         inbetween(model, kf, iterations=4, contact_weight=5.0).rotations, plain.rotations
     )
+
+
+@pytest.fixture(scope="module")
+def transition_model(tiny_checkpoint, tmp_path_factory):
+    """The tiny model with a (randomly initialized, output-scaled) tiny transition model."""
+    from nemf_core.model.checkpoint import add_transition
+    from nemf_core.model.transition import TINY_TRANSITION, TransitionModel
+
+    base = load_checkpoint(tiny_checkpoint)
+    torch.manual_seed(0)
+    net = TransitionModel(TINY_TRANSITION, base.skeleton.num_joints, len(base.profile.contact_joints))
+    with torch.no_grad():  # an untrained model returns the fill exactly: make it correct something
+        net.head.weight.normal_(0.0, 0.05)
+        net.head.bias.normal_(0.0, 0.05)
+    path = add_transition(tiny_checkpoint, net, tmp_path_factory.mktemp("transition") / "t.safetensors")
+    return load_checkpoint(path)
+
+
+def test_each_method_keeps_the_keys_and_a_batch_gives_each_set_its_result_alone(transition_model, truth):
+    """nemf, transition and transition+nemf: keys exact, each set of a batch as alone, and the methods
+    differ from each other (the transition model's result is not the fill, and the optimization moves it)."""
+    from nemf_core.tasks.inbetween import inbetween_batch
+
+    sets = [
+        kfio.from_dict(keyframe_doc(truth, frames), transition_model.skeleton)
+        for frames in ((0, 12, 29), (0, 29), (0, 5, 20, 29))
+    ]
+    results = {}
+    for method in ("nemf", "transition", "transition+nemf"):
+        together = inbetween_batch(transition_model, sets, iterations=4, method=method)
+        for kf, out in zip(sets, together):
+            alone = inbetween(transition_model, kf, iterations=4, method=method)
+            np.testing.assert_array_equal(out.rotations, alone.rotations)
+            np.testing.assert_array_equal(out.root_positions, alone.root_positions)
+            for f in kf.frames:
+                np.testing.assert_allclose(out.root_positions[f], truth.root_positions[f], atol=1e-9)
+        results[method] = together[0]
+    fill = slerp_fill(transition_model, sets[0])
+    assert not np.allclose(results["transition"].rotations, fill.rotations, atol=1e-4)
+    assert not np.allclose(results["transition+nemf"].rotations, results["transition"].rotations, atol=1e-4)
+    assert not np.allclose(results["transition+nemf"].rotations, results["nemf"].rotations, atol=1e-4)
+
+
+def test_the_transition_methods_are_refused_where_they_cannot_run(model, transition_model, truth):
+    from nemf_core.errors import TaskInputError
+
+    kf = kfio.from_dict(keyframe_doc(truth, (0, 29)), model.skeleton)
+    with pytest.raises(TaskInputError, match="no transition model"):
+        inbetween(model, kf, iterations=1, method="transition")
+    with pytest.raises(TaskInputError, match="method must be one of"):
+        inbetween(transition_model, kf, iterations=1, method="sparkle")
+    doc = keyframe_doc(truth, (0, 29))
+    doc["fps"] = 60
+    with pytest.raises(TaskInputError, match="at the model's 30 fps"):
+        inbetween(transition_model, kfio.from_dict(doc, model.skeleton), iterations=1, method="transition")

@@ -163,7 +163,7 @@ class AsyncClient(ClientBase):
         timeout: float | None = None,
         **options: Any,
     ) -> Result:
-        """Fill the frames between keyframes (keyframe JSON); options ``iterations``, ``start``,
+        """Fill the frames between keyframes (keyframe JSON); options ``iterations``, ``start``, ``method``,
         ``contact_weight``, ``foot_lock``, and the output options."""
         return await self._run(
             self._run_op("inbetween", {"keyframes": keyframes}, options, progress, format, index, timeout)

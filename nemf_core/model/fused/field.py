@@ -6,12 +6,11 @@ the matrix products. This module computes the same function as ``MotionField.for
 
 - the per-frame terms that do not change between iterations (positional-encoding weights and biases of
   every layer) in one product, and the per-sequence latent terms of every layer in one product per
-  latent and sequence (so that a sequence decodes to the same bits alone and in any batch);
+  latent;
 - every layer as one ``addmm`` of the previous layer's output with a pre-transposed weight, then
   LayerNorm and ReLU;
 - a hand-written backward that returns gradients for the latents only: ReLU mask, native LayerNorm
-  backward, one product per layer with the weight in its natural layout, and one product per latent
-  and sequence.
+  backward, one product per layer with the weight in its natural layout, and one product per latent.
 
 It is used by ``MotionField`` where ``applies`` (``fused.applies``): no parameter trains, no autocast,
 the latents have the weights' dtype; training always takes the autograd path. The weight copies are cached
@@ -123,14 +122,11 @@ def frozen_weights(field) -> FrozenWeights:
     return cached
 
 
-def _rowwise(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    """x (B, K) @ w (K, N) one row at a time: a product of B > 1 rows rounds each row differently from
-    the one-row product a sequence alone gets, and a sequence must decode the same in any batch. (The
-    per-frame products, of two or more rows per sequence, give each row the same bits at any row count
-    on one thread, as measured with MKL: see ``optimization.engine.decodes_clipwise``.)"""
-    if x.shape[0] == 1:
-        return x @ w
-    return torch.cat([row @ w for row in x.split(1)])
+def _latent(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """x (B, K) @ w (K, N): the per-sequence latent terms, one product for the batch. (A batch of
+    in-betweenings that must give each clip its result alone never comes here with B > 1: the
+    optimization runs its clips in lockstep, each as a batch of one, ``optimization.engine``.)"""
+    return x @ w
 
 
 def _frame_terms(w: FrozenWeights, enc: torch.Tensor) -> torch.Tensor:
@@ -184,17 +180,16 @@ class _FrozenField(torch.autograd.Function):
     ):
         B, T, _ = enc.shape
         L, W = len(w.norm_w), w.norm_w[0].shape[0]
-        # Per-frame constant terms plus per-sequence latent terms of every layer: (L, B * T, W). In
-        # bfloat16 the latent terms of a batch are one product (no batch gives bfloat16 bits alone).
+        # Per-frame constant terms plus per-sequence latent terms of every layer: (L, B * T, W).
         half = w.bf16() if bf16 else None
         h_t = w.h_t if half is None else half.h_t
         if half is None:
-            lat = _rowwise(z_local, w.zl_t).view(B, 1, L, W)
+            lat = _latent(z_local, w.zl_t).view(B, 1, L, W)
         else:
             lat = _latent_times(z_local, half.zl_t, half.zl).view(B, 1, L, W)
         if first_global < L:
             zg_term = (
-                _rowwise(z_global, w.zg_t) if half is None else _latent_times(z_global, half.zg_t, half.zg)
+                _latent(z_global, w.zg_t) if half is None else _latent_times(z_global, half.zg_t, half.zg)
             )
             lat[:, :, first_global:] += zg_term.view(B, 1, L - first_global, W)
         frame, lat = _frame_terms(w, enc), lat.view(B, L, 1, W)
@@ -235,10 +230,10 @@ class _FrozenField(torch.autograd.Function):
         g_zl = g_zg = None
         if ctx.needs_input_grad[1]:
             g_all = g_lat.permute(1, 0, 2).reshape(B, L * W)
-            g_zl = _rowwise(g_all, w.zl) if half is None else _latent_times(g_all, half.zl, half.zl_t)
+            g_zl = _latent(g_all, w.zl) if half is None else _latent_times(g_all, half.zl, half.zl_t)
         if ctx.needs_input_grad[2] and ctx.first_global < L:
             g_late = g_lat[ctx.first_global :].permute(1, 0, 2).reshape(B, -1)
-            g_zg = _rowwise(g_late, w.zg) if half is None else _latent_times(g_late, half.zg, half.zg_t)
+            g_zg = _latent(g_late, w.zg) if half is None else _latent_times(g_late, half.zg, half.zg_t)
         return None, g_zl, g_zg, None, None, None, None
 
 

@@ -152,15 +152,11 @@ class FrozenConv:
 def _frame_rows(weight: torch.Tensor, x: torch.Tensor, k: int) -> torch.Tensor:
     """An ungrouped "same" convolution as one product per frame row: x (B, 1, C, T) padded and cut
     into rows (B, T, C * k) (row index c * k + j: frame t + j - k // 2), times weight (C * k, O) ->
-    (B, 1, O, T). In float32 each clip is its own product (the bits a clip gets alone); in bfloat16 the
-    batch is one product (bfloat16 rounds a row by the row count anyway)."""
+    (B, 1, O, T): one product for the batch."""
     B, _, C, T = x.shape
     p = k // 2
     rows = F.pad(x[:, 0], (p, p)).unfold(-1, k, 1).permute(0, 2, 1, 3).reshape(B, T, C * k)
-    if B == 1 or x.dtype == HALF:
-        y = (rows.reshape(B * T, C * k) @ weight).view(B, T, -1)
-    else:
-        y = torch.stack([r @ weight for r in rows])
+    y = (rows.reshape(B * T, C * k) @ weight).view(B, T, -1)
     return y.transpose(1, 2)[:, None]
 
 

@@ -156,12 +156,20 @@ def test_specs_parse_with_their_defaults():
         ("label=", "label="),
         ("slerp", "'slerp'"),
         ("start=slerp,start=auto", "'start'"),
+        ("method=magic", "method="),
     ],
 )
 def test_bad_specs_are_refused_naming_the_spec_and_the_key(spec, named):
     with pytest.raises(bench.MethodSpecError) as e:
         bench.parse_method(spec)
     assert repr(spec) in str(e.value) and named in str(e.value)
+
+
+def test_transition_methods_parse_and_need_a_transition_model(model, tiny_checkpoint):
+    assert bench.parse_method("method=transition").method == "transition"
+    assert bench.parse_method("method=transition+nemf,iterations=10").iterations == 10
+    with pytest.raises(bench.MethodSpecError, match="no transition model"):
+        bench.resolve_methods([bench.parse_method("method=transition")], lambda p: model, tiny_checkpoint)
 
 
 def test_labels_iterations_and_one_load_per_checkpoint(model, tiny_checkpoint, tmp_path):

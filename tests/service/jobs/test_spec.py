@@ -43,14 +43,21 @@ def test_the_services_iteration_default_and_limit_are_the_cores():
 def test_an_inbetweening_without_an_iteration_count_batches_with_the_default(skeleton):
     doc = motion_doc(40)
     spec = job_spec("inbetween", {"keyframes": _keyframes(doc)}, {})
-    assert batch_key(spec) == ("inbetween", 40, 30, None, "auto", False, None, '"auto"')
-    opts = {"foot_lock": True, "start": "slerp", "contact_weight": 1.0, "rig": {"Hips": "Hips"}}
+    assert batch_key(spec) == ("inbetween", 40, 30, None, "auto", "nemf", False, None, '"auto"')
+    opts = {
+        "foot_lock": True,
+        "start": "slerp",
+        "method": "transition+nemf",
+        "contact_weight": 1.0,
+        "rig": {"Hips": "Hips"},
+    }
     assert batch_key(job_spec("inbetween", {"keyframes": _keyframes(doc)}, opts)) == (
         "inbetween",
         40,
         30,
         None,
         "slerp",
+        "transition+nemf",
         True,
         1.0,
         '{"Hips": "Hips"}',
