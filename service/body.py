@@ -135,6 +135,9 @@ def parse_json(raw: bytes):
         raise Problem(422, "Invalid JSON", detail, [error], "invalid-json") from None
     except RecursionError:
         raise _too_deep() from None
+    except ValueError as exc:  # an integer of more digits than Python converts (4,300 by default)
+        msg = f"invalid JSON: {exc}"
+        raise Problem(422, "Invalid JSON", msg, [field_error("body", msg)], "invalid-json") from None
     if isinstance(value, (dict, list)) and _nesting_exceeds(value, MAX_JSON_DEPTH):
         raise _too_deep()
     return value

@@ -14,12 +14,16 @@ skeleton's up axis. ``skeleton`` is optional when the reader is given the skelet
 whose non-root bones change length. Rotation formats: ``quat_wxyz`` (default), ``quat_xyzw``,
 ``matrix`` (3x3 rows), ``6d`` (first two matrix rows), ``euler`` (with ``"euler_order": "ZXY"`` and
 ``"angle_units": "deg"`` or ``"rad"``). Quaternions must have unit norm within ``QUAT_NORM_TOLERANCE``.
+The service's results also carry ``contacts``, which the reader ignores; any other top-level field
+(``MOTION_FIELDS``) is refused, naming it (``up_axis`` belongs in the ``skeleton`` block).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import numbers
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -40,6 +44,26 @@ from nemf_core.rotations import (
 from nemf_core.rotations.euler import VALID_ORDERS
 
 QUAT_NORM_TOLERANCE = 1e-3
+INT64_MAX = 2**63 - 1
+SKELETON_FIELDS = ("parents", "offsets", "end_sites", "euler_orders", "up_axis")
+"""The fields of a document's ``skeleton`` block."""
+MOTION_FIELDS = (
+    "fps",
+    "joints",
+    "units",
+    "rotation_format",
+    "euler_order",
+    "angle_units",
+    "root_positions",
+    "rotations",
+    "skeleton",
+    "joint_translations",
+    "contacts",
+)
+"""The top-level fields of a JSON motion document (``contacts``: the service's results carry them; the
+reader ignores them); any other is refused."""
+IN_THE_SKELETON = {k: 'the skeleton block ({"skeleton": {"' + k + '": ...}})' for k in SKELETON_FIELDS}
+"""Where a skeleton field found at a document's top level belongs, for the error message."""
 
 
 def _error(msg: str, field: str | None = None) -> MotionFormatError:
@@ -70,18 +94,63 @@ def numeric_array(value, shape: tuple, field: str) -> np.ndarray:
 
 
 def frame_rate(value, field: str = "fps") -> float:
-    """A frame rate from a document: a number within ``FPS_RANGE``, or an error naming the field."""
+    """A frame rate from a document: a number within ``FPS_RANGE``, or an error naming the field. An
+    integer is compared as it is (one of any size is refused, never converted to a float first)."""
     lo, hi = FPS_RANGE
     if (
         isinstance(value, bool)
         or not isinstance(value, (int, float))
-        or not math.isfinite(value)
+        or (isinstance(value, float) and not math.isfinite(value))
         or value <= 0
     ):
-        raise _error(f"must be a positive number, got {value!r}", field)
+        raise _error(f"must be a positive number, got {shown(value)}", field)
     if not lo <= value <= hi:
-        raise _error(f"must be between {lo:g} and {hi:g} frames per second, got {value:.6g}", field)
+        got = shown(value) if isinstance(value, int) else f"{value:.6g}"
+        raise _error(f"must be between {lo:g} and {hi:g} frames per second, got {got}", field)
     return float(value)
+
+
+def shown(value, most: int = 40) -> str:
+    """``value`` for an error message, at most about ``most`` characters: an integer too long to show by
+    its number of digits (never converted to text: Python refuses ints over 4,300 digits), anything else
+    by its ``repr``, cut."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 3.3 * most:
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
+    text = repr(value)
+    return text if len(text) <= most else text[: most - 3] + "..."
+
+
+def integer(value, field: str, lo: int, hi: int, what: str = "an integer") -> int:
+    """``value`` when it is an integer (not a boolean, not a float) in ``[lo, hi]``; else an error
+    naming ``field`` whose message shows the value briefly (``shown``). Checked before any conversion,
+    so no integer of any size overflows (``hi`` at most ``INT64_MAX`` keeps it an int64)."""
+    if (
+        isinstance(value, (bool, np.bool_))
+        or not isinstance(value, numbers.Integral)
+        or not lo <= value <= hi
+    ):
+        raise _error(f"must be {what} in [{lo}, {hi}], got {shown(value)}", field)
+    return int(value)
+
+
+def check_fields(
+    doc: dict, known: tuple[str, ...], what: str, elsewhere: dict[str, str] | None = None
+) -> None:
+    """Refuse a top-level key of ``doc`` not in ``known`` (a typo, or a field in the wrong place, which a
+    reader would otherwise ignore): an error naming the first such key (``$`` for a key that cannot name
+    a field: not a short printable string) and listing the known ones. ``elsewhere`` maps keys that
+    belong in another place to where (``{"up_axis": "the skeleton block"}``) for the message."""
+    unknown = [k for k in doc if k not in known]
+    if not unknown:
+        return
+    first = unknown[0]
+    field = first if isinstance(first, str) and 0 < len(first) <= 64 and first.isprintable() else "$"
+    texts = [k if isinstance(k, str) else repr(k) for k in unknown]
+    names = [t if len(t) <= 40 else t[:37] + "..." for t in texts]
+    moved = [f"{k} belongs in {elsewhere[k]}" for k in unknown if elsewhere and k in elsewhere]
+    hint = f" ({'; '.join(moved)})" if moved else ""
+    noun = "field" if len(unknown) == 1 else "fields"
+    raise _error(f"unknown {noun} {listed(names)}{hint}; {what} has the fields {list(known)}", field)
 
 
 def joint_names(value, field: str = "joints", allow_empty: bool = False) -> list[str]:
@@ -216,6 +285,13 @@ def skeleton_from_doc(doc: dict, units: str) -> Skeleton:
     for key in ("parents", "offsets"):
         if key not in block:
             raise _error("is required in the skeleton block", f"skeleton.{key}")
+    parents = block["parents"]
+    if not isinstance(parents, (list, tuple)) or len(parents) != J:
+        raise _error(
+            f"must be a list of {J} parent indices (one per joint, -1 for the root)", "skeleton.parents"
+        )
+    for j, p in enumerate(parents):
+        integer(p, f"skeleton.parents[{j}]", -1, J - 1, "a joint index (-1 for the root)")
     offsets = numeric_array(block["offsets"], (J, 3), "skeleton.offsets")
     ends = block.get("end_sites", [])
     if not isinstance(ends, list) or not all(isinstance(e, dict) for e in ends):
@@ -230,7 +306,7 @@ def skeleton_from_doc(doc: dict, units: str) -> Skeleton:
         return Skeleton.from_dict(
             {
                 "joints": names,
-                "parents": block["parents"],
+                "parents": parents,
                 "offsets": offsets,
                 "end_sites": [{"joint": e.get("joint"), "offset": o} for e, o in zip(ends, end_offsets)],
                 "euler_orders": block.get("euler_orders", ()),
@@ -251,6 +327,7 @@ def from_dict(doc: dict, skeleton: Skeleton | None = None) -> Motion:
     """
     if not isinstance(doc, dict):
         raise _error("a JSON motion must be an object")
+    check_fields(doc, MOTION_FIELDS, "a JSON motion document", IN_THE_SKELETON)
     for key in ("fps", "joints", "root_positions", "rotations"):
         if key not in doc:
             raise _error("is required", key)
@@ -342,11 +419,22 @@ def to_dict(
 
 def loads(text: str, skeleton: Skeleton | None = None) -> Motion:
     """Parse JSON motion text; invalid JSON names its line."""
+    return from_dict(parse_json(text), skeleton=skeleton)
+
+
+def parse_json(text: str):
+    """JSON text parsed, NaN and Infinity refused; invalid JSON names its line, and an integer too long
+    for Python to read (over ``sys.get_int_max_str_digits()`` digits) is a MotionFormatError too."""
     try:
-        doc = json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as exc:
         raise MotionFormatError(f"invalid JSON: {exc.msg} (column {exc.colno})", line=exc.lineno) from None
-    return from_dict(doc, skeleton=skeleton)
+    except MotionFormatError:
+        raise
+    except ValueError:  # int("1" * 5000): Python's limit on the digits of an integer read from text
+        raise MotionFormatError(
+            f"invalid JSON: an integer of more than {sys.get_int_max_str_digits()} digits"
+        ) from None
 
 
 def _reject_constant(name: str):

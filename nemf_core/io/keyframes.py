@@ -11,12 +11,14 @@ omit ``rotations`` (root only) or ``root_position`` (pose only). Frames are 0-ba
 and inside ``[0, length)``. ``rotation_format`` may be any of the JSON motion format's. ``fps`` may be
 any rate (the in-betweening renders at it). A ``skeleton`` block, as in the JSON motion format, puts the
 keyframes on the document's own rig (with ``joints`` naming its joints in order); the reader then needs
-no skeleton, and a model task maps the rig onto its own (``nemf_core.rig``).
+no skeleton, and a model task maps the rig onto its own (``nemf_core.rig``). Any other top-level field is
+refused, naming it (``up_axis`` belongs in the ``skeleton`` block). ``length`` and every ``frame`` are
+checked as integers before anything is converted: ``length`` at most ``MAX_LENGTH`` (int64), so no frame
+overflows.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,13 +27,18 @@ import numpy as np
 from nemf_core.errors import MotionFormatError
 from nemf_core.io import json_motion
 from nemf_core.io.json_motion import (
+    IN_THE_SKELETON,
+    INT64_MAX,
     ROTATION_FORMATS,
+    check_fields,
     euler_options,
     frame_rate,
     joint_names,
     listed,
     numeric_array,
+    parse_json,
     rotations_to_quat,
+    shown,
     skeleton_from_doc,
     text_option,
 )
@@ -58,8 +65,71 @@ class Keyframes:
     units: str = "m"
 
 
+KEYFRAME_FIELDS = (
+    "fps",
+    "length",
+    "joints",
+    "units",
+    "rotation_format",
+    "euler_order",
+    "angle_units",
+    "skeleton",
+    "keyframes",
+)
+"""The top-level fields of a keyframe document; any other is refused (``from_dict``)."""
+ELSEWHERE = {
+    **IN_THE_SKELETON,
+    **{
+        k: 'each keyframe ({"keyframes": [{"' + k + '": ...}]})'
+        for k in ("frame", "root_position", "rotations")
+    },
+    "root_positions": 'each keyframe, as root_position ({"keyframes": [{"root_position": [x, y, z]}]})',
+}
+"""Where a field found at a keyframe document's top level belongs, for the error message."""
+MAX_LENGTH = INT64_MAX
+"""The most frames any keyframe document may span (frame indices are int64); callers bound it further
+(``max_length``; the service, by its frame limit at the model's rate)."""
+
+
 def _err(msg: str, field: str) -> MotionFormatError:
     return MotionFormatError(msg, field=field)
+
+
+def document_length(doc: dict, max_length: int | None = None) -> int:
+    """A keyframe document's ``length``: an integer in ``[1, MAX_LENGTH]``, at most ``max_length`` where
+    given, checked before anything is converted; else an error naming ``length``."""
+    length = doc.get("length")
+    if isinstance(length, bool) or not isinstance(length, int) or length < 1:
+        raise _err(f"must be a positive integer number of frames, got {shown(length)}", "length")
+    if max_length is not None and length > max_length:
+        raise _err(
+            f"must be at most the {max_length} frames this model supports, got {shown(length)}", "length"
+        )
+    if length > MAX_LENGTH:
+        raise _err(
+            f"must be at most {MAX_LENGTH} frames (frame numbers are int64), got {shown(length)}", "length"
+        )
+    return length
+
+
+def _frames(kfs: list, length: int) -> list[int]:
+    """The keyframes' ``frame``s, each an integer in ``[0, length)`` after the one before; errors name
+    ``keyframes[i]`` or ``keyframes[i].frame``. Only integers are compared: nothing converts them."""
+    frames: list[int] = []
+    for i, kf in enumerate(kfs):
+        where = f"keyframes[{i}]"
+        if not isinstance(kf, dict):
+            raise _err("must be an object", where)
+        frame = kf.get("frame")
+        if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < length:
+            raise _err(f"must be an integer frame in [0, {length}), got {shown(frame)}", f"{where}.frame")
+        if frames and frame <= frames[-1]:
+            raise _err(
+                f"frame {frame} does not come after the previous keyframe's {frames[-1]}; keyframes must be sorted and unique",
+                f"{where}.frame",
+            )
+        frames.append(frame)
+    return frames
 
 
 def from_dict(
@@ -70,15 +140,20 @@ def from_dict(
 ) -> Keyframes:
     """Validate a keyframe document against ``skeleton`` (a model's) or, with None, the document's own
     ``skeleton`` block; errors name the field. ``max_length`` bounds ``length`` (frames at the
-    document's rate)."""
+    document's rate; any length is at most ``MAX_LENGTH``). Its fields, rate, length, keyframe count and
+    every keyframe's frame are checked before anything is allocated or converted; an unknown top-level
+    field is refused."""
     if not isinstance(doc, dict):
         raise _err("a keyframe document must be an object", "$")
+    check_fields(doc, KEYFRAME_FIELDS, "a keyframe document", ELSEWHERE)
     fps = frame_rate(doc.get("fps"))
-    length = doc.get("length")
-    if isinstance(length, bool) or not isinstance(length, int) or length < 1:
-        raise _err(f"must be a positive integer number of frames, got {length!r}", "length")
-    if max_length is not None and length > max_length:
-        raise _err(f"{length} frames is more than the {max_length} this model supports", "length")
+    length = document_length(doc, max_length)
+    kfs = doc.get("keyframes")
+    if not isinstance(kfs, list) or not kfs:
+        raise _err("must be a non-empty list of keyframes", "keyframes")
+    if max_keyframes is not None and len(kfs) > max_keyframes:
+        raise _err(f"{len(kfs)} keyframes is more than the limit of {max_keyframes}", "keyframes")
+    checked_frames = _frames(kfs, length)
     units = text_option(doc, "units", "m")
     try:
         unit_factor(units, "m")
@@ -99,14 +174,9 @@ def from_dict(
             f"unknown rotation_format {fmt!r}; use one of {sorted(ROTATION_FORMATS)}", "rotation_format"
         )
     shape = ROTATION_FORMATS[fmt]
-    kfs = doc.get("keyframes")
-    if not isinstance(kfs, list) or not kfs:
-        raise _err("must be a non-empty list of keyframes", "keyframes")
-    if max_keyframes is not None and len(kfs) > max_keyframes:
-        raise _err(f"{len(kfs)} keyframes is more than the limit of {max_keyframes}", "keyframes")
     J = skeleton.num_joints
     K = len(kfs)
-    frames = np.zeros(K, dtype=np.int64)
+    frames = np.asarray(checked_frames, dtype=np.int64)
     rotations = np.zeros((K, J, 4))
     rotations[..., 0] = 1.0
     rot_mask = np.zeros((K, J), dtype=bool)
@@ -115,17 +185,6 @@ def from_dict(
     euler = euler_options(doc, fmt)
     for i, kf in enumerate(kfs):
         where = f"keyframes[{i}]"
-        if not isinstance(kf, dict):
-            raise _err("must be an object", where)
-        frame = kf.get("frame")
-        if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < length:
-            raise _err(f"must be an integer frame in [0, {length}), got {frame!r}", f"{where}.frame")
-        if i and frame <= frames[i - 1]:
-            raise _err(
-                f"frame {frame} does not come after the previous keyframe's {frames[i - 1]}; keyframes must be sorted and unique",
-                f"{where}.frame",
-            )
-        frames[i] = frame
         if "root_position" in kf:
             roots[i] = numeric_array(kf["root_position"], (3,), f"{where}.root_position") * k
             root_mask[i] = True
@@ -168,14 +227,7 @@ def document_of(motion: Motion, frames: list[int], include_skeleton: bool = True
 
 
 def loads(text: str, skeleton: Skeleton | None = None, **limits) -> Keyframes:
-    try:
-        doc = json.loads(
-            text,
-            parse_constant=lambda c: (_ for _ in ()).throw(MotionFormatError(f"{c} is not a valid number")),
-        )
-    except json.JSONDecodeError as exc:
-        raise MotionFormatError(f"invalid JSON: {exc.msg} (column {exc.colno})", line=exc.lineno) from None
-    return from_dict(doc, skeleton, **limits)
+    return from_dict(parse_json(text), skeleton, **limits)
 
 
 def load(path: str | Path, skeleton: Skeleton | None = None, **limits) -> Keyframes:

@@ -17,16 +17,18 @@ from fastapi import APIRouter, Header, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from nemf_core.io.keyframes import Keyframes
+from nemf_core.errors import MotionFormatError, TaskInputError
+from nemf_core.io.json_motion import frame_rate
+from nemf_core.io.keyframes import Keyframes, document_length
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import resampled_frames
 from nemf_core.motion.skeleton import Skeleton
-from nemf_core.rig import resolve_rig
+from nemf_core.rig import bind, resolve_rig
 from nemf_core.tasks.fit import FitConfig
 from nemf_core.tasks.keyframe_rate import model_length
 from service import schemas
 from service.jobs.spec import decode_inputs, job_spec
-from service.problems import error_responses, invalid
+from service.problems import Problem, error_responses, field_error, invalid
 from service.request_forms import TaskForm, openapi, read_task
 from service.schemas import JobOut
 from service.state import LoadedDep, ServiceState
@@ -61,8 +63,12 @@ OPTIONS_TEXT = (
 
 
 def _check_limits(state: ServiceState, spec: dict) -> None:
-    """Decode the inputs (422 on any error) and apply the server's limits to them and the options."""
+    """Decode the inputs (422 on any error) and apply the server's limits to them and the options. A
+    keyframe document's length is held to the limit before its keyframes are decoded; a rig is bound as
+    the job will bind it (``_check_rig``)."""
     s = state.settings
+    if spec["kind"] == "inbetween":
+        _check_keyframe_length(state, spec["inputs"].get("keyframes"))
     decoded = decode_inputs(spec, state.skeleton, None, s.max_keyframes)
     fps = float(state.metadata["fps"])
     limit = s.max_reconstruct_frames if spec["kind"] == "reconstruct" else s.max_frames
@@ -70,28 +76,65 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
     rig = opts.get("rig", "auto")
     for name, value in decoded.items():
         if isinstance(value, Keyframes):
-            frames = model_length(value.length, value.fps, fps)
-            if frames > s.max_inbetween_frames:
-                raise invalid(
-                    "keyframes.length",
-                    f"{value.length} frames at {value.fps:g} fps are {frames} at the model's {fps:g} fps, "
-                    f"more than the limit of {s.max_inbetween_frames}",
-                )
+            frames = _inbetween_frames(state, value.length, value.fps)
             if not value.skeleton.same_rig(state.skeleton):
-                resolve_rig(value.skeleton, state.skeleton, rig)  # RigMapError -> 422
+                _check_rig(state, value.skeleton, rig, "keyframes.skeleton.offsets")
             _check_method(state, opts.get("method", "nemf"), value, frames)
         elif isinstance(value, Skeleton):  # a sampling job's target rig
-            resolve_rig(value, state.skeleton, rig)
+            target = opts.get("skeleton")
+            _check_rig(
+                state, value, rig, "skeleton" if isinstance(target, str) else "skeleton.skeleton.offsets"
+            )
         elif isinstance(value, Motion):
             frames = resampled_frames(value.num_frames, value.fps, fps)
             if frames > limit:
                 raise invalid(name, f"{frames} frames at {fps:g} fps is more than the limit of {limit}")
             if spec["kind"] != "fit":
-                resolve_rig(value.skeleton, state.skeleton, rig)  # RigMapError -> 422
+                bvh = spec["inputs"][name].get("format") == "bvh"
+                _check_rig(state, value.skeleton, rig, name if bvh else f"{name}.skeleton.offsets")
     if spec["kind"] == "fit" and "iterations" not in opts:
         opts["iterations"] = min(FitConfig().iterations_for(decoded["motion"].num_frames), s.max_iterations)
     if opts.get("iterations", 0) > s.max_iterations:
         raise invalid("iterations", f"{opts['iterations']} is more than the limit of {s.max_iterations}")
+
+
+def _inbetween_frames(state: ServiceState, length: int, rate: float) -> int:
+    """The frames at the model's rate that ``length`` keyframe frames at ``rate`` span; 422 naming
+    ``keyframes.length`` when they are more than the server's limit."""
+    fps, most = float(state.metadata["fps"]), state.settings.max_inbetween_frames
+    frames = model_length(length, rate, fps)
+    if frames > most:
+        raise invalid(
+            "keyframes.length",
+            f"{length} frames at {rate:g} fps are {frames} at the model's {fps:g} fps, more than the limit "
+            f"of {most}",
+        )
+    return frames
+
+
+def _check_keyframe_length(state: ServiceState, document) -> None:
+    """A keyframe document's ``length`` (at its ``fps``) against the server's limit, before anything of it
+    is decoded; a length or rate that is not valid is left to the reader to name."""
+    if not isinstance(document, dict):
+        return
+    try:
+        length, rate = document_length(document), frame_rate(document.get("fps"))
+    except MotionFormatError:
+        return
+    _inbetween_frames(state, length, rate)
+
+
+def _check_rig(state: ServiceState, skeleton: Skeleton, rig, field: str) -> None:
+    """Map and bind ``skeleton`` (a user's rig) onto the model's as the job will (``nemf_core.rig``:
+    ``resolve_rig``, then ``bind``), so that a rig the job would refuse is a 422 here: RigMapError names
+    the unmapped joints; a binding refused (the rig's legs without length at rest) names ``field``."""
+    rig_map = resolve_rig(skeleton, state.skeleton, rig)  # RigMapError -> 422
+    try:
+        bind(skeleton, state.skeleton, rig_map)
+    except TaskInputError as exc:
+        raise Problem(
+            422, "Unusable input", f"{field}: {exc}", [field_error(field, str(exc))], "unusable-input"
+        ) from None
 
 
 def _check_method(state: ServiceState, method: str, keyframes: Keyframes, frames: int) -> None:

@@ -22,7 +22,10 @@ SESSION = Path(__file__).with_name("blender_session.py")
 FRAMES = 33  # the session's frame range, 1-33
 KEY_TOLERANCE = 1e-4  # quaternion components (modulo sign) and metres
 
-pytestmark = pytest.mark.skipif(BLENDER is None, reason="blender is not installed (apt-get install blender)")
+pytestmark = [
+    pytest.mark.skipif(BLENDER is None, reason="blender is not installed (apt-get install blender)"),
+    pytest.mark.slow,  # a real Blender and a real server: the full suite runs them, the local loop not
+]
 
 
 @pytest.fixture(scope="module")

@@ -529,3 +529,51 @@ def test_euler_orders_that_are_not_strings_are_an_error_on_skeleton():
     doc["skeleton"]["euler_orders"] = [1, 2, 3]
     err = error_of(doc)
     assert err.field == "skeleton" and "euler_orders" in err.reason
+
+
+# --- issue 27: unknown fields, integers beyond int64 ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "extra, words",
+    [({"up_axis": "z"}, "up_axis belongs in the skeleton block"), ({"colour": "red"}, "'root_positions'")],
+    ids=["up_axis", "colour"],
+)
+def test_an_unknown_top_level_field_is_refused_naming_it(extra, words):
+    name = next(iter(extra))
+    err = error_of(base_doc() | extra)
+    assert err.field == name and f"unknown field [{name!r}]" in err.reason and words in err.reason
+
+
+def test_a_result_document_with_its_contacts_still_reads():
+    contacts = {"joints": ["head"], "probability": [[0.0], [1.0]]}
+    motion = json_motion.from_dict(base_doc() | {"contacts": contacts})
+    assert motion.num_frames == 2
+
+
+def test_every_document_the_writer_makes_reads_back():
+    motion = random_motion()
+    for fmt in ("quat_wxyz", "euler", "6d"):
+        json_motion.from_dict(json_motion.to_dict(motion, rotation_format=fmt))
+
+
+@pytest.mark.parametrize("fps", [2**64, 10**400], ids=["2^64", "10^400"])
+def test_a_frame_rate_of_any_integer_size_is_refused_naming_it(fps):
+    err = error_of(base_doc() | {"fps": fps})
+    assert err.field == "fps" and len(str(err)) < 200
+
+
+@pytest.mark.parametrize(
+    "parent", [10**400, 2**63, -(10**400), True, 5], ids=["10^400", "2^63", "-10^400", "bool", "5"]
+)
+def test_a_parent_index_out_of_range_is_refused_naming_it_briefly(parent):
+    doc = base_doc()
+    doc["skeleton"]["parents"] = [-1, parent, 1]
+    err = error_of(doc)
+    assert err.field == "skeleton.parents[1]" and len(str(err)) < 200, err
+
+
+def test_an_integer_too_long_for_python_to_read_is_a_format_error():
+    text = json.dumps(base_doc()).replace('"fps": 30', '"fps": ' + "9" * 5000)
+    with pytest.raises(MotionFormatError, match="more than 4300 digits"):
+        json_motion.loads(text)

@@ -1,6 +1,7 @@
 """Python client of the nemf REST service (Neural Motion Fields): sync ``Client`` and asyncio
-``AsyncClient``, typed errors carrying the service's problem documents, retries of 429/503 honouring
-``Retry-After``, job progress from the server-sent event stream (a tqdm bar when tqdm is installed).
+``AsyncClient``, typed errors carrying the service's problem documents (``NemfProtocolError`` for an
+answer that is not what the service sends), retries of 429/503 honouring ``Retry-After``, job progress
+from the server-sent event stream (a tqdm bar when tqdm is installed).
 
 Needs only httpx and pydantic: nothing of the service, torch or numpy.
 """
@@ -14,6 +15,7 @@ from nemf_client.errors import (
     JobCancelled,
     JobFailed,
     NemfError,
+    NemfProtocolError,
     NotFound,
     PayloadTooLarge,
     ProblemError,
@@ -41,6 +43,7 @@ __all__ = [
     "JobCancelled",
     "JobFailed",
     "NemfError",
+    "NemfProtocolError",
     "NotFound",
     "PayloadTooLarge",
     "Problem",

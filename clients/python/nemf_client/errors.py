@@ -16,6 +16,8 @@ The hierarchy::
     │   ├── ServiceUnavailable  503 (model or job store unavailable, too many connections)
     │   └── ServerError         any other 5xx
     ├── ConnectionFailed        the service could not be reached (the httpx error is the cause)
+    ├── NemfProtocolError       a success answer whose body is not what the service sends (a proxy's HTML
+    │                           page, a malformed job): .status, .excerpt (the body's start), .response
     ├── JobFailed               a job ended ``failed`` (.job, .problem: its recorded error)
     ├── JobCancelled            a job ended ``cancelled`` (.job)
     └── WaitTimeout             ``wait(timeout=...)`` ran out (also a ``TimeoutError``)
@@ -24,9 +26,11 @@ The hierarchy::
 from __future__ import annotations
 
 import json
+import re
 from typing import TYPE_CHECKING
 
 import httpx
+import pydantic
 
 from nemf_client.models import Problem
 
@@ -124,12 +128,86 @@ class ConnectionFailed(NemfError):
     """The service could not be reached, or the connection broke (the httpx error is ``__cause__``)."""
 
 
+EXCERPT_CHARS = 200
+"""The most characters of a body that an error quotes."""
+
+
+def excerpt(body: str | bytes | None, limit: int = EXCERPT_CHARS) -> str:
+    """The start of a body for an error message: one line (runs of white space as one space), at most
+    ``limit`` characters, bytes decoded as UTF-8 with replacement characters."""
+    if isinstance(body, bytes):
+        body = body[: limit * 4].decode("utf-8", errors="replace")
+    text = re.sub(r"\s+", " ", body or "").strip()
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+class NemfProtocolError(NemfError):
+    """A success answer (or an event of the job's stream) whose body is not what the service sends: not
+    JSON (a proxy's or a captive portal's HTML page), or JSON of another shape (a job without its id,
+    a result that is not a result document). ``status``: its HTTP status; ``excerpt``: the body's start
+    (``EXCERPT_CHARS`` at most); ``response``: the httpx response."""
+
+    def __init__(self, what: str, response: httpx.Response | None = None, body: str | bytes | None = None):
+        self.response = response
+        self.status = None if response is None else response.status_code
+        if body is None and response is not None:
+            try:
+                body = response.content
+            except httpx.ResponseNotRead:  # a stream: its body was not read
+                body = b""
+        self.excerpt = excerpt(body)
+        super().__init__(f"{_request_line(response)}{self.status} answer {what}; it starts {self.excerpt!r}")
+
+
+def _request_line(response: httpx.Response | None) -> str:
+    try:
+        request = response.request  # RuntimeError for a response without its request
+    except (AttributeError, RuntimeError):
+        return ""
+    return f"{request.method} {request.url.path}: "
+
+
+def _reason(exc: Exception) -> str:
+    """What a parser said about a body, short: the first pydantic error (its place and message)."""
+    if isinstance(exc, pydantic.ValidationError) and exc.errors():
+        first = exc.errors()[0]
+        return f"{'.'.join(map(str, first.get('loc', ()))) or 'body'}: {first.get('msg', 'invalid')}"
+    return excerpt(f"{type(exc).__name__}: {exc}", 120)
+
+
+def decoded(response: httpx.Response, what: str, parse=lambda body: body, body: str | bytes | None = None):
+    """``parse`` of the JSON of ``body`` (default: the response's body); a ``NemfProtocolError`` naming
+    ``what`` was expected when it is not JSON or ``parse`` refuses it (a pydantic error, a missing key)."""
+    text = response.content if body is None else body
+    try:
+        value = json.loads(text)
+    except (ValueError, TypeError):  # json.JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise NemfProtocolError(f"is not JSON ({what} expected)", response, text) from None
+    try:
+        return parse(value)
+    except (pydantic.ValidationError, KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
+        raise NemfProtocolError(f"is not {what} ({_reason(exc)})", response, text) from None
+
+
+def json_object(value) -> dict:
+    """``value`` when it is a JSON object; else a TypeError naming what it is."""
+    if not isinstance(value, dict):
+        kinds = {list: "an array", str: "a string", bool: "a boolean", int: "a number", float: "a number"}
+        raise TypeError(f"a JSON object expected, got {kinds.get(type(value), 'null')}")
+    return value
+
+
 class JobFailed(NemfError):
     """A job ended ``failed``; ``problem`` is its recorded error (type, title, detail, errors)."""
 
     def __init__(self, job: Job):
         self.job = job
-        self.problem = Problem.of_job_error(job.error or {})
+        try:
+            self.problem = Problem.of_job_error(job.error or {})
+        except pydantic.ValidationError:  # an error of another shape: its text as the detail
+            self.problem = Problem(
+                title="Job failed", detail=excerpt(json.dumps(job.error, default=str), 500)
+            )
         super().__init__(f"job {job.id} ({job.kind}) failed: {self.problem.title}: {self.problem.detail}")
 
 
@@ -175,7 +253,10 @@ def problem_of(response: httpx.Response) -> Problem:
     except (json.JSONDecodeError, UnicodeDecodeError, ValueError):
         body = None
     if isinstance(body, dict) and {"title", "status"} <= body.keys():
-        return Problem.model_validate(body)
+        try:
+            return Problem.model_validate(body)
+        except pydantic.ValidationError:  # a problem of another shape (a status that is not a number)
+            pass
     detail = response.text[:500] if response.content else response.reason_phrase
     return Problem(status=response.status_code, title=response.reason_phrase or "HTTP error", detail=detail)
 

@@ -7,7 +7,8 @@ with its async API and ``asyncio.sleep`` (the "sans-I/O" pattern).
 Operations: ``request`` (one request with its retries: 429/503 honouring ``Retry-After``, failed
 connections), ``submit``, ``get_job``, ``list_jobs``, ``cancel``, ``result``, ``download``, ``wait``
 (follows ``/v1/jobs/{id}/events``, falls back to polling when the stream drops) and ``run`` (submit,
-wait, result).
+wait, result). A success answer whose body is not what the service sends (not JSON, a job without its
+fields, a result that is not one) raises ``NemfProtocolError`` with its status and the body's start.
 """
 
 from __future__ import annotations
@@ -27,10 +28,13 @@ from nemf_client.errors import (
     ConnectionFailed,
     JobCancelled,
     JobFailed,
+    NemfProtocolError,
     NotFound,
     ProblemError,
     Unauthorized,
     WaitTimeout,
+    decoded,
+    json_object,
     raise_for_problem,
 )
 from nemf_client.events import EventParser
@@ -114,7 +118,7 @@ def request(call: Call, policy: RetryPolicy) -> Op[httpx.Response]:
 
 def _job(call: Call, policy: RetryPolicy) -> Op[Job]:
     response = yield from request(call, policy)
-    return Job.model_validate(response.json())
+    return decoded(response, "a job", Job.model_validate)
 
 
 def submit(
@@ -135,12 +139,20 @@ def cancel(job: Job | str, policy: RetryPolicy) -> Op[Job]:
 
 def list_jobs(limit: int, policy: RetryPolicy) -> Op[list[Job]]:
     response = yield from request(endpoints.jobs_call(limit), policy)
-    return [Job.model_validate(j) for j in response.json()["jobs"]]
+    return decoded(response, "a job list", _jobs)
+
+
+def _jobs(body) -> list[Job]:
+    jobs = json_object(body)["jobs"]
+    if not isinstance(jobs, list):
+        raise TypeError("jobs is not an array")
+    return [Job.model_validate(j) for j in jobs]
 
 
 def get_json(path: str, policy: RetryPolicy) -> Op[Any]:
+    """The JSON object at ``path``."""
     response = yield from request(Call("GET", path), policy)
-    return response.json()
+    return decoded(response, "a JSON object", json_object)
 
 
 # --- results -----------------------------------------------------------------------------------------
@@ -150,9 +162,29 @@ def result(job: Job | str, format: str, index: int | None, policy: RetryPolicy) 
     """A finished job's result: ``json`` the document (``{"motion": ...}`` or ``{"motions": [...]}``),
     ``bvh`` the BVH text (centimetres), ``glb`` the binary glTF bytes (metres, Y up)."""
     response = yield from request(endpoints.result_call(job, format, index), policy)
+    return checked_result(response, format)
+
+
+def checked_result(response: httpx.Response, format: str) -> dict | str | bytes:
+    """A result answer's body in ``format``: the result document (a JSON object with ``motion`` or
+    ``motions``), BVH text (from ``HIERARCHY``) or binary glTF bytes (from ``glTF``); any other body (a
+    proxy's page) is a ``NemfProtocolError``."""
     if format == "json":
-        return response.json()
-    return response.text if format == "bvh" else response.content
+        return decoded(response, "a result document", _result_document)
+    if format == "bvh":
+        text = response.text
+        if not text.lstrip("\ufeff \t\r\n").startswith("HIERARCHY"):
+            raise NemfProtocolError("is not a BVH file (no HIERARCHY)", response)
+        return text
+    if not response.content.startswith(b"glTF"):
+        raise NemfProtocolError("is not binary glTF (no glTF header)", response)
+    return response.content
+
+
+def _result_document(body) -> dict:
+    if not {"motion", "motions"} & json_object(body).keys():
+        raise KeyError("motion or motions")
+    return body
 
 
 def download(
@@ -162,6 +194,7 @@ def download(
     path = Path(path)
     format = format or endpoints.format_of_path(path)
     response = yield from request(endpoints.result_call(job, format, index), policy)
+    checked_result(response, format)  # nothing written for a body that is not the result
     path.write_bytes(response.content)
     return path
 
@@ -215,7 +248,7 @@ def follow_events(job: Job | str, reporter: Reporter, deadline: float | None) ->
         job = None  # (the driver closes the refused stream)
     else:
         try:
-            job = yield from _read_events(reporter, deadline)
+            job = yield from _read_events(reporter, deadline, response)
         except ConnectionFailed as exc:
             log.info("event stream dropped (%s); polling", exc)
             job = None
@@ -234,7 +267,9 @@ def _stream_refused(response: httpx.Response) -> str:
     return str(response.status_code)
 
 
-def _read_events(reporter: Reporter, deadline: float | None) -> Op[Job | None]:
+def _read_events(reporter: Reporter, deadline: float | None, response: httpx.Response) -> Op[Job | None]:
+    """The job of the stream's ``end`` event (None: the stream ended or ran past ``deadline``); an event
+    whose data is not what the service sends is a ``NemfProtocolError``."""
     parser = EventParser()
     while deadline is None or time.monotonic() < deadline:
         line = yield ReadLine()
@@ -244,9 +279,10 @@ def _read_events(reporter: Reporter, deadline: float | None) -> Op[Job | None]:
         if event is None:
             continue
         if event.event == "progress":
-            reporter.update(ProgressEvent.of_event(event.json()))
+            progress = decoded(response, "a progress event", ProgressEvent.of_event, event.data)
+            reporter.update(progress)
         elif event.event == "end":
-            return Job.model_validate(event.json())
+            return decoded(response, "an end event (a job)", Job.model_validate, event.data)
     return None
 
 

@@ -113,6 +113,7 @@ def _check_projection(result: dict) -> None:
     assert result["five"] == [5, 3] and result["finite"]  # n_neighbors cut to 4
 
 
+@pytest.mark.slow  # UMAP's kernels run as Python here: slow without the compiler, and more so with it
 def test_the_umap_projection_is_3d_per_motion_and_reproducible():
     _check_projection(_project_in_subprocess(jit=False))
 

@@ -39,16 +39,23 @@ JOB_ITERATIONS = 60  # ends while the disk is full
 
 @contextmanager
 def read_only(database):
-    folder, files = database.parent, [database, *database.parent.glob(database.name + "-*")]
-    modes = {path: os.stat(path).st_mode for path in [folder, *files]}
-    for path in files:
-        os.chmod(path, 0o444)
+    """The database's folder read-only, then the database and its -wal and -shm files."""
+    folder = database.parent
+    modes = {folder: os.stat(folder).st_mode}
     os.chmod(folder, 0o555)
+    for path in [database, *folder.glob(database.name + "-*")]:
+        try:  # SQLite may still remove a -wal or -shm file between the glob and here (as root it can)
+            mode = os.stat(path).st_mode
+            os.chmod(path, 0o444)
+        except FileNotFoundError:
+            continue
+        modes[path] = mode
     try:
         yield
     finally:
         for path, mode in modes.items():
-            os.chmod(path, mode)
+            if path == folder or path.exists():
+                os.chmod(path, mode)
 
 
 @contextmanager

@@ -23,6 +23,10 @@ from nemf_core.motion.skeleton import unit_factor
 from tests.service.conftest import motion_doc
 from tests.service.viewer.conftest import API_KEY
 
+pytestmark = (
+    pytest.mark.slow
+)  # a real Chromium and a real server: the full suite runs them, the local loop not
+
 ROOT = Path(__file__).resolve().parents[3]
 VENDOR = ROOT / "service" / "viewer" / "static" / "vendor"
 TOOL = ROOT / "tools" / "viewer"
