@@ -234,7 +234,7 @@ def _metadata(run: Run, dataset: DatasetFolder, metrics: dict, base=None) -> dic
     }
 
 
-def _write_log(path: Path, rows: list[dict]) -> None:
+def write_log(path: Path, rows: list[dict]) -> None:
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
@@ -394,7 +394,7 @@ def train(run: Run) -> dict:
                 state_path.with_suffix(".tmp"),
             )
             state_path.with_suffix(".tmp").replace(state_path)
-            _write_log(out / "log.csv", rows)
+            write_log(out / "log.csv", rows)
             plot_curves(
                 rows, out / "curves.png", f"{run.kind}: {run.model.decoder_width}-wide, bf16={cfg.bf16}"
             )

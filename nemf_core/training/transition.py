@@ -27,7 +27,6 @@ Files in the run folder (re-running the same command resumes):
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import time
@@ -46,7 +45,7 @@ from nemf_core.motion.kinematics import forward_kinematics
 from nemf_core.rotations import matrix_to_quat, matrix_to_sixd
 from nemf_core.training.data import load_clips
 from nemf_core.training.keyframes import clip_rotations
-from nemf_core.training.trainer import plot_curves
+from nemf_core.training.trainer import plot_curves, write_log
 
 PATTERNS = {"lafan1": 0.4, "every": 0.3, "partial": 0.15, "root_only": 0.15}
 """The window patterns and how often a batch draws each:
@@ -274,14 +273,6 @@ def learning_rate(step: int, total: int, cfg: TransitionTrainConfig) -> float:
     return cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * done)))
 
 
-def _write_log(path: Path, rows: list[dict]) -> None:
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-
-
 def _base(run: TransitionRun, dataset: DatasetFolder) -> NeMFModel:
     """The base checkpoint, checked against the dataset and the model's window length."""
     base = load_checkpoint(run.base, parts=())
@@ -428,7 +419,7 @@ def _evaluate_and_save(run, state, step, val_clips, val_windows, per_epoch, sums
             metrics=metrics,
         )
     state.save()
-    _write_log(run.out / "log.csv", state.rows)
+    write_log(run.out / "log.csv", state.rows)
     plot_curves(state.rows, run.out / "curves.png", f"transition: {run.model.width}x{run.model.layers}")
     if run.log is not None:
         run.log(
