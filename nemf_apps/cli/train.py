@@ -50,18 +50,24 @@ SetOpt = Annotated[
 ]
 
 
+def _set_fields(known: list[str], overrides: list[str] | None) -> dict:
+    """``--set FIELD=VALUE`` items (JSON values) as a dict, each FIELD one of ``known``."""
+    fields = {}
+    for item in overrides or []:
+        key, sep, value = item.partition("=")
+        if not sep or key not in known:
+            raise typer.BadParameter(
+                f"{item!r}: expected FIELD=VALUE with FIELD one of {sorted(known)}", param_hint="--set"
+            )
+        fields[key] = json.loads(value)
+    return fields
+
+
 def _model_config(name: str, overrides: list[str] | None):
     from nemf_core.model.config import ModelConfig, model_config
 
     cfg = model_config(name).to_dict()
-    for item in overrides or []:
-        key, sep, value = item.partition("=")
-        if not sep or key not in cfg:
-            raise typer.BadParameter(
-                f"{item!r}: expected FIELD=VALUE with FIELD one of {sorted(cfg)}", param_hint="--set"
-            )
-        cfg[key] = json.loads(value)
-    return ModelConfig.from_dict(cfg)
+    return ModelConfig.from_dict({**cfg, **_set_fields(list(cfg), overrides)})
 
 
 def _run(
@@ -269,14 +275,7 @@ def transition(
         torch.set_num_threads(threads)
     with user_errors():
         fields = {"max_frames": read_metadata(base)["clip_length"]}
-        known = sorted(TransitionConfig().to_dict())
-        for item in overrides or []:
-            key, sep, value = item.partition("=")
-            if not sep or key not in known:
-                raise typer.BadParameter(
-                    f"{item!r}: expected FIELD=VALUE with FIELD one of {known}", param_hint="--set"
-                )
-            fields[key] = json.loads(value)
+        fields.update(_set_fields(list(TransitionConfig().to_dict()), overrides))
         changes = dict(
             epochs=epochs,
             steps=steps,
