@@ -1,7 +1,9 @@
 """Python client of the nemf REST service (Neural Motion Fields): sync ``Client`` and asyncio
 ``AsyncClient``, typed errors carrying the service's problem documents (``NemfProtocolError`` for an
 answer that is not what the service sends), retries of 429/503 honouring ``Retry-After``, job progress
-from the server-sent event stream (a tqdm bar when tqdm is installed).
+from the server-sent event stream (a tqdm bar when tqdm is installed), and total timeouts (a request's
+``timeout`` and ``wait``'s bound the whole call, however slowly the server sends: ``RequestTimeout``,
+``WaitTimeout``).
 
 Needs only httpx and pydantic: nothing of the service, torch or numpy.
 """
@@ -19,6 +21,7 @@ from nemf_client.errors import (
     NotFound,
     PayloadTooLarge,
     ProblemError,
+    RequestTimeout,
     ServerError,
     ServiceUnavailable,
     TooManyRequests,
@@ -50,6 +53,7 @@ __all__ = [
     "ProblemError",
     "Progress",
     "ProgressEvent",
+    "RequestTimeout",
     "RetryPolicy",
     "ServerError",
     "ServiceUnavailable",

@@ -10,14 +10,17 @@
 from __future__ import annotations
 
 import asyncio
+import time
+from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any, TypeVar
 
 import httpx
 
-from nemf_client import ops
+from nemf_client import deadlines, ops
 from nemf_client.base import ClientBase
 from nemf_client.endpoints import Result, ResultFormat
+from nemf_client.events import LineReader, feed_checked
 from nemf_client.files import Input
 from nemf_client.models import Job
 from nemf_client.progress import ProgressArg
@@ -25,30 +28,50 @@ from nemf_client.progress import ProgressArg
 T = TypeVar("T")
 
 
+def _loop_time(deadline: float | None) -> float | None:
+    """A ``time.monotonic()`` deadline on the running loop's clock (None: none)."""
+    if deadline is None:
+        return None
+    return asyncio.get_running_loop().time() + (deadline - time.monotonic())
+
+
 class _Stream:
-    """The event stream an operation has open (at most one)."""
+    """The event stream an operation has open (at most one), read in chunks split into lines."""
 
     def __init__(self) -> None:
         self.response: httpx.Response | None = None
-        self.lines = None
+        self.chunks: AsyncIterator[bytes] | None = None
+        self.lines = LineReader()
 
     async def open(self, response: httpx.Response) -> None:
+        """Follow ``response``, the body of an error read."""
         await self.close()
-        self.response = response
+        self.response, self.lines = response, LineReader()
         if response.status_code >= 400:
             await response.aread()
         else:
-            self.lines = response.aiter_lines()
+            self.chunks = response.aiter_bytes()
+
+    async def read_line(self) -> str | None:
+        """The next line (None at the stream's end)."""
+        while (line := self.lines.pop()) is None and not self.lines.ended:
+            chunk = await anext(self.chunks, None) if self.chunks is not None else None
+            if chunk is None:
+                self.lines.end()
+            else:
+                feed_checked(self.lines, chunk, self.response)
+        return line
 
     async def close(self) -> None:
         if self.response is not None:
             await self.response.aclose()
-        self.response, self.lines = None, None
+        self.response, self.chunks = None, None
 
 
 class AsyncClient(ClientBase):
     """The nemf service over HTTP, with asyncio (settings: ``ClientBase``); the methods of ``Client``,
-    each a coroutine. A ``progress`` function is called (not awaited) with each ``ProgressEvent``."""
+    each a coroutine. A ``progress`` function is called (not awaited) with each ``ProgressEvent``.
+    Timeouts are total: each step runs under ``asyncio.timeout_at`` its deadline."""
 
     _http_class = httpx.AsyncClient
 
@@ -71,16 +94,25 @@ class AsyncClient(ClientBase):
             op.close()
 
     async def _step(self, step: ops.Step, stream: _Stream):
+        """Do one step, cancelled at its deadline (``ops.deadline_of``): an ``httpx.TimeoutException``."""
+        if isinstance(step, ops.Sleep):
+            return await asyncio.sleep(step.seconds)
+        if isinstance(step, ops.Close):
+            return await stream.close()
+        deadline = ops.deadline_of(step, self.timeout_s)
+        try:
+            async with asyncio.timeout_at(_loop_time(deadline)):
+                return await self._io(step, stream)
+        except TimeoutError as exc:  # asyncio's, at the deadline (httpx's own are TransportErrors)
+            raise httpx.TimeoutException(deadlines.PASSED) from exc
+
+    async def _io(self, step: ops.Send | ops.Open | ops.ReadLine, stream: _Stream):
         if isinstance(step, ops.Send):
             return await self._http.send(self._build(step.call))
         if isinstance(step, ops.Open):
             await stream.open(await self._http.send(self._build(step.call), stream=True))
             return stream.response
-        if isinstance(step, ops.ReadLine):
-            return await anext(stream.lines, None)
-        if isinstance(step, ops.Close):
-            return await stream.close()
-        await asyncio.sleep(step.seconds)
+        return await stream.read_line()
 
     async def aclose(self) -> None:
         await self._http.aclose()

@@ -11,7 +11,7 @@ from typing import Any
 
 import httpx
 
-from nemf_client import ops
+from nemf_client import deadlines, ops
 from nemf_client.endpoints import TASK_INPUTS, Call
 from nemf_client.files import Input
 from nemf_client.models import Job
@@ -43,9 +43,12 @@ class ClientBase:
 
     ``base_url``: the service (default ``$NEMF_URL`` or http://127.0.0.1:8000); ``api_key``: sent as
     ``X-API-Key`` (default ``$NEMF_API_KEY``; none when unset); ``timeout``: seconds for each request
-    (an httpx timeout works too); ``retry``: a ``RetryPolicy``; ``poll_s``: polling interval when the
-    event stream is unavailable; other keyword arguments go to the httpx client (``transport``,
-    ``verify``, ``proxy``, ``headers``...)."""
+    as a whole (connecting, sending, the headers and the complete body, however slowly the bytes come;
+    past it ``RequestTimeout``, not retried), or an ``httpx.Timeout`` (its phases for httpx, its longest
+    phase for the whole request, none if a phase has none), or None (no limit); an event stream is bounded by ``wait``'s timeout
+    instead, each of its reads by the timeout; ``retry``: a ``RetryPolicy``; ``poll_s``: polling interval
+    when the event stream is unavailable; other keyword arguments go to the httpx client
+    (``transport``, ``verify``, ``proxy``, ``headers``...)."""
 
     _http_class: type = httpx.Client
 
@@ -54,7 +57,7 @@ class ClientBase:
         base_url: str | None = None,
         *,
         api_key: str | None = None,
-        timeout: float | httpx.Timeout = DEFAULT_TIMEOUT_S,
+        timeout: float | httpx.Timeout | None = DEFAULT_TIMEOUT_S,
         retry: RetryPolicy | None = None,
         poll_s: float = DEFAULT_POLL_S,
         **httpx_options: Any,
@@ -62,12 +65,17 @@ class ClientBase:
         self.base_url = (base_url or os.environ.get("NEMF_URL") or DEFAULT_URL).rstrip("/")
         api_key = api_key if api_key is not None else os.environ.get("NEMF_API_KEY")
         self.retry, self.poll_s = retry or RetryPolicy(), poll_s
+        self.timeout_s = deadlines.total_s(timeout)  # the most seconds a whole request may take
         headers = {"User-Agent": USER_AGENT, **httpx_options.pop("headers", {})}
         if api_key:
             headers["X-API-Key"] = api_key
         self._http = self._http_class(
             base_url=self.base_url, timeout=timeout, headers=headers, **httpx_options
         )
+        self._setup_http()
+
+    def _setup_http(self) -> None:
+        """Prepare the httpx client once made (the sync client: deadline-obeying sockets)."""
 
     def _build(self, call: Call) -> httpx.Request:
         return self._http.build_request(

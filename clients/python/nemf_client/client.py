@@ -10,14 +10,16 @@ with Client("http://127.0.0.1:8000") as nemf:
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
 import httpx
 
-from nemf_client import ops
+from nemf_client import deadlines, ops
 from nemf_client.base import ClientBase
-from nemf_client.endpoints import Result, ResultFormat
+from nemf_client.endpoints import Call, Result, ResultFormat
+from nemf_client.events import LineReader, feed_checked
 from nemf_client.files import Input
 from nemf_client.models import Job
 from nemf_client.progress import ProgressArg
@@ -26,32 +28,47 @@ T = TypeVar("T")
 
 
 class _Stream:
-    """The event stream an operation has open (at most one)."""
+    """The event stream an operation has open (at most one), read in chunks split into lines."""
 
     def __init__(self) -> None:
         self.response: httpx.Response | None = None
-        self.lines = None
+        self.chunks: Iterator[bytes] | None = None
+        self.lines = LineReader()
 
     def open(self, response: httpx.Response) -> None:
+        """Follow ``response`` (its body already read when it is an error)."""
         self.close()
-        self.response = response
-        if response.status_code >= 400:
-            response.read()
-        else:
-            self.lines = response.iter_lines()
+        self.response, self.lines = response, LineReader()
+        if response.status_code < 400:
+            self.chunks = response.iter_bytes()
+
+    def read_line(self, deadline: float | None) -> str | None:
+        """The next line (None at the stream's end); ``httpx.TimeoutException`` once ``deadline`` has
+        passed, checked between chunks (each socket read also ends by it: ``deadlines.install``)."""
+        while (line := self.lines.pop()) is None and not self.lines.ended:
+            deadlines.check(deadline)
+            chunk = next(self.chunks, None) if self.chunks is not None else None
+            if chunk is None:
+                self.lines.end()
+            else:
+                feed_checked(self.lines, chunk, self.response)
+        return line
 
     def close(self) -> None:
         if self.response is not None:
             self.response.close()
-        self.response, self.lines = None, None
+        self.response, self.chunks = None, None
 
 
 class Client(ClientBase):
     """The nemf service over HTTP, synchronously (settings: ``ClientBase``). Jobs are ``Job``s or their
     ids; task options are keyword arguments (``iterations=50``, ``fps=60``, ``foot_lock=True``...), as
-    the service's endpoints name them."""
+    the service's endpoints name them. Timeouts are total (see ``deadlines``): no thread is started."""
 
     _http_class = httpx.Client
+
+    def _setup_http(self) -> None:
+        deadlines.install(self._http)  # its sockets end each read, write, connect by the deadline
 
     def _run(self, op: ops.Op[T]) -> T:
         """Run an operation: its steps with httpx and ``time.sleep``, a transport error thrown into it."""
@@ -72,16 +89,27 @@ class Client(ClientBase):
             op.close()
 
     def _step(self, step: ops.Step, stream: _Stream):
-        if isinstance(step, ops.Send):
-            return self._http.send(self._build(step.call))
-        if isinstance(step, ops.Open):
-            stream.open(self._http.send(self._build(step.call), stream=True))
-            return stream.response
-        if isinstance(step, ops.ReadLine):
-            return next(stream.lines, None)
+        """Do one step, its socket I/O ending by the step's deadline (``ops.deadline_of``)."""
+        if isinstance(step, ops.Sleep):
+            return time.sleep(step.seconds)
         if isinstance(step, ops.Close):
             return stream.close()
-        time.sleep(step.seconds)
+        deadline = ops.deadline_of(step, self.timeout_s)
+        with deadlines.bounded(deadline):
+            if isinstance(step, ops.ReadLine):
+                return stream.read_line(deadline)
+            response = self._send(step.call, deadline, whole=isinstance(step, ops.Send))
+            if isinstance(step, ops.Open):
+                stream.open(response)
+            return response
+
+    def _send(self, call: Call, deadline: float | None, whole: bool) -> httpx.Response:
+        """Send ``call`` by ``deadline``; the response with its body read (``whole``, or an error)."""
+        request = deadlines.bound_request(self._build(call), deadline)
+        response = self._http.send(request, stream=True)
+        if whole or response.status_code >= 400:
+            deadlines.read_within(response, deadline)
+        return response
 
     def close(self) -> None:
         self._http.close()

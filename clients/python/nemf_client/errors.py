@@ -16,11 +16,14 @@ The hierarchy::
     │   ├── ServiceUnavailable  503 (model or job store unavailable, too many connections)
     │   └── ServerError         any other 5xx
     ├── ConnectionFailed        the service could not be reached (the httpx error is the cause)
+    │   └── RequestTimeout      a request ran past the client's ``timeout`` (connect, headers and the
+    │                           whole body, however slowly its bytes come; also a ``TimeoutError``)
     ├── NemfProtocolError       a success answer whose body is not what the service sends (a proxy's HTML
     │                           page, a malformed job): .status, .excerpt (the body's start), .response
     ├── JobFailed               a job ended ``failed`` (.job, .problem: its recorded error)
     ├── JobCancelled            a job ended ``cancelled`` (.job)
-    └── WaitTimeout             ``wait(timeout=...)`` ran out (also a ``TimeoutError``)
+    └── WaitTimeout             ``wait(timeout=...)`` ran out, event-stream reads included (also a
+                                ``TimeoutError``; .job: the last known state, None if it never came)
 """
 
 from __future__ import annotations
@@ -128,6 +131,13 @@ class ConnectionFailed(NemfError):
     """The service could not be reached, or the connection broke (the httpx error is ``__cause__``)."""
 
 
+class RequestTimeout(ConnectionFailed, TimeoutError):
+    """A request ran past the client's ``timeout``: a deadline for the request as a whole (connecting,
+    sending, the headers and the complete body), however slowly the server sends its bytes. Not
+    retried: the timeout bounds the call. A ``ConnectionFailed`` (as httpx's timeouts were before) and a
+    ``TimeoutError``."""
+
+
 EXCERPT_CHARS = 200
 """The most characters of a body that an error quotes."""
 
@@ -220,11 +230,14 @@ class JobCancelled(NemfError):
 
 
 class WaitTimeout(NemfError, TimeoutError):
-    """``wait`` gave up before the job ended; the job goes on (``job`` is its last known state)."""
+    """``wait`` gave up before the job ended; the job goes on. ``job`` is its last known state (None when
+    the service did not show it in time: a stream and a status read that never completed), ``job_id``
+    its id."""
 
-    def __init__(self, job: Job, timeout_s: float):
-        self.job = job
-        super().__init__(f"job {job.id} is still {job.status} after {timeout_s:g} s")
+    def __init__(self, job: Job | None, timeout_s: float, job_id: str = ""):
+        self.job, self.job_id = job, job.id if job is not None else job_id
+        state = f"still {job.status}" if job is not None else "not known to have ended"
+        super().__init__(f"job {self.job_id} is {state} after {timeout_s:g} s")
 
 
 BY_STATUS: dict[int, type[ProblemError]] = {

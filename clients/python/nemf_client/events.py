@@ -2,14 +2,85 @@
 
 ``/v1/jobs/{id}/events`` sends ``event: progress`` (data: status, iteration, total, loss) on each change,
 comment lines (``: keep-alive``) while quiet, and one ``event: end`` whose data is the job; then it closes.
-``EventParser`` takes the stream's lines (without their line ends) and gives each complete event.
+``LineReader`` splits the stream's bytes into lines as its chunks come (so that the client can check its
+deadline between chunks, however slowly they come); ``EventParser`` takes the lines (without their line
+ends) and gives each complete event.
 """
 
 from __future__ import annotations
 
 import json
+import re
+from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from nemf_client.errors import NemfProtocolError
+
+if TYPE_CHECKING:
+    import httpx
+
+MAX_LINE_BYTES = 1 << 20
+"""The longest line of an event stream the client takes (the service's are well under 64 kB)."""
+
+_LINE_END = re.compile(rb"\r\n|\r|\n")
+
+
+class LineTooLong(ValueError):
+    """An event-stream line over ``MAX_LINE_BYTES`` (``start``: its first bytes)."""
+
+    def __init__(self, start: bytes, limit: int):
+        super().__init__(f"a line over {limit} bytes")
+        self.start = start
+
+
+class LineReader:
+    """The lines of a byte stream fed chunk by chunk: each ended by ``\\n``, ``\\r\\n`` or ``\\r``
+    (the line end removed), decoded as UTF-8 (replacement characters for bad bytes); the unended rest
+    is a last line when the stream ends. A line over ``max_bytes`` raises ``LineTooLong``."""
+
+    def __init__(self, max_bytes: int = MAX_LINE_BYTES) -> None:
+        self._buffer, self._scanned, self._max = bytearray(), 0, max_bytes
+        self._lines: deque[str] = deque()
+        self.ended = False
+
+    def feed(self, chunk: bytes) -> None:
+        """Take the next chunk of the stream."""
+        buffer, start, pos = self._buffer, 0, self._scanned
+        buffer += chunk
+        while (end := _LINE_END.search(buffer, pos)) is not None:
+            if end.end() == len(buffer) and buffer.endswith(b"\r"):
+                break  # a \r that may be the first half of \r\n: wait for the next chunk
+            self._lines.append(_text(buffer[start : end.start()]))
+            start = pos = end.end()
+        del buffer[:start]
+        self._scanned = len(buffer) - buffer.endswith(b"\r")
+        if len(buffer) > self._max:
+            raise LineTooLong(bytes(buffer[:800]), self._max)
+
+    def end(self) -> None:
+        """The stream ended: its unended rest (if any) is its last line."""
+        if self._buffer:
+            self._lines.append(_text(self._buffer.removesuffix(b"\r")))
+        self._buffer.clear()
+        self.ended = True
+
+    def pop(self) -> str | None:
+        """The next complete line, or None while there is none (yet)."""
+        return self._lines.popleft() if self._lines else None
+
+
+def _text(line: bytes | bytearray) -> str:
+    return bytes(line).decode("utf-8", errors="replace")
+
+
+def feed_checked(lines: LineReader, chunk: bytes, response: httpx.Response | None) -> None:
+    """Feed ``chunk`` of ``response``'s event stream to ``lines``; a line over the limit is a
+    ``NemfProtocolError``."""
+    try:
+        lines.feed(chunk)
+    except LineTooLong as exc:
+        raise NemfProtocolError(f"has an event-stream {exc}", response, exc.start) from None
 
 
 @dataclass(frozen=True)

@@ -9,12 +9,16 @@ connections), ``submit``, ``get_job``, ``list_jobs``, ``cancel``, ``result``, ``
 (follows ``/v1/jobs/{id}/events``, falls back to polling when the stream drops) and ``run`` (submit,
 wait, result). A success answer whose body is not what the service sends (not JSON, a job without its
 fields, a result that is not one) raises ``NemfProtocolError`` with its status and the body's start.
+
+Timeouts are deadlines (``time.monotonic()``): each I/O step may carry one (``wait``'s), and the driver
+ends a ``Send`` or an ``Open`` by the earlier of it and the client's timeout from the step's start
+(``deadline_of``); a step that runs past its deadline has ``RequestTimeout`` thrown in. A request timeout
+is not retried, and a retry whose pause would pass the deadline is not made.
 """
 
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Generator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +26,7 @@ from typing import Any, TypeVar
 
 import httpx
 
-from nemf_client import endpoints
+from nemf_client import deadlines, endpoints
 from nemf_client.endpoints import Call
 from nemf_client.errors import (
     ConnectionFailed,
@@ -31,6 +35,9 @@ from nemf_client.errors import (
     NemfProtocolError,
     NotFound,
     ProblemError,
+    RequestTimeout,
+    ServiceUnavailable,
+    TooManyRequests,
     Unauthorized,
     WaitTimeout,
     decoded,
@@ -41,30 +48,39 @@ from nemf_client.events import EventParser
 from nemf_client.files import Input
 from nemf_client.models import Job, ProgressEvent
 from nemf_client.progress import Reporter
-from nemf_client.retry import RetryPolicy
+from nemf_client.retry import NO_RETRY, RetryPolicy
 
 log = logging.getLogger("nemf_client")
 T = TypeVar("T")
 
+LAST_LOOK_S = 0.5
+"""How long past its deadline ``wait`` gives its last status read (the job may just have ended)."""
+
 
 @dataclass(frozen=True)
 class Send:
-    """Send ``call`` and read the whole response; answered with the ``httpx.Response``."""
+    """Send ``call`` and read the whole response, by ``deadline`` (and the client's timeout); answered
+    with the ``httpx.Response``."""
 
     call: Call
+    deadline: float | None = None
 
 
 @dataclass(frozen=True)
 class Open:
-    """Send ``call`` as a streamed request (an event stream); answered with the ``httpx.Response``, its
-    body read only when it is an error (status >= 400)."""
+    """Send ``call`` as a streamed request (an event stream); answered with the ``httpx.Response`` (by
+    ``deadline`` and the client's timeout), its body read only when it is an error (status >= 400)."""
 
     call: Call
+    deadline: float | None = None
 
 
 @dataclass(frozen=True)
 class ReadLine:
-    """The next line of the open stream (without its line end); answered None at the stream's end."""
+    """The next line of the open stream (without its line end), by ``deadline``; answered None at the
+    stream's end."""
+
+    deadline: float | None = None
 
 
 @dataclass(frozen=True)
@@ -81,11 +97,21 @@ Step = Send | Open | ReadLine | Close | Sleep
 Op = Generator[Step, Any, T]
 
 
+def deadline_of(step: Step, timeout_s: float | None) -> float | None:
+    """When ``step``, starting now, must be done: a request (``Send``, ``Open``) by the earlier of its
+    deadline and the client's timeout ``timeout_s`` from now; a stream read by its deadline."""
+    if isinstance(step, ReadLine):
+        return step.deadline
+    return deadlines.earliest(getattr(step, "deadline", None), deadlines.after(timeout_s))
+
+
 def connection_failed(exc: httpx.TransportError, step: Step) -> ConnectionFailed:
-    """The ``ConnectionFailed`` of a transport error at ``step`` (the httpx error as its cause)."""
+    """The ``ConnectionFailed`` of a transport error at ``step`` (the httpx error as its cause): a
+    ``RequestTimeout`` for a timeout."""
     call = getattr(step, "call", None)
     where = "reading the event stream" if call is None else f"{call.method} {call.path}"
-    error = ConnectionFailed(f"{where}: {type(exc).__name__}: {exc}")
+    kind = RequestTimeout if isinstance(exc, httpx.TimeoutException) else ConnectionFailed
+    error = kind(f"{where}: {type(exc).__name__}: {exc}")
     error.__cause__ = exc
     return error
 
@@ -93,13 +119,17 @@ def connection_failed(exc: httpx.TransportError, step: Step) -> ConnectionFailed
 # --- one request -------------------------------------------------------------------------------------
 
 
-def request(call: Call, policy: RetryPolicy) -> Op[httpx.Response]:
+def request(call: Call, policy: RetryPolicy, deadline: float | None = None) -> Op[httpx.Response]:
     """Send ``call``, retrying as ``policy`` says; the success response, else its ``ProblemError``.
-    Every try sends the same ``Call``, so a task's ``Idempotency-Key`` stays the same."""
+    Every try sends the same ``Call``, so a task's ``Idempotency-Key`` stays the same. A try that runs
+    past the client's timeout (or ``deadline``) raises ``RequestTimeout`` at once; a retry whose pause
+    would end past ``deadline`` pauses until it, then raises ``RequestTimeout``."""
     attempt = 1
     while True:
         try:
-            response = yield Send(call)
+            response = yield Send(call, deadline)
+        except RequestTimeout:
+            raise
         except ConnectionFailed as exc:
             if not policy.connection_errors or attempt >= policy.attempts:
                 raise
@@ -108,16 +138,28 @@ def request(call: Call, policy: RetryPolicy) -> Op[httpx.Response]:
             if not policy.retries(response, attempt):
                 return raise_for_problem(response)
             wait, why = policy.wait_s(attempt, response), f"{response.status_code} {response.reason_phrase}"
-        log.info(
-            "retrying %s %s after %s (try %d of %d) in %.2f s",
-            call.method, call.path, why, attempt + 1, policy.attempts, wait,
-        )  # fmt: skip
-        yield Sleep(wait)
+        yield from _pause(call, why, attempt, policy, wait, deadline)
         attempt += 1
 
 
-def _job(call: Call, policy: RetryPolicy) -> Op[Job]:
-    response = yield from request(call, policy)
+def _pause(
+    call: Call, why: str, attempt: int, policy: RetryPolicy, wait: float, deadline: float | None
+) -> Op[None]:
+    """The pause before retry ``attempt + 1``; ``RequestTimeout`` (at the deadline) if it would end
+    past ``deadline``."""
+    left = deadlines.remaining(deadline)
+    if left is not None and wait >= left:
+        yield Sleep(max(0.0, left))
+        raise RequestTimeout(f"{call.method} {call.path}: {why}; no time left to retry")
+    log.info(
+        "retrying %s %s after %s (try %d of %d) in %.2f s",
+        call.method, call.path, why, attempt + 1, policy.attempts, wait,
+    )  # fmt: skip
+    yield Sleep(wait)
+
+
+def _job(call: Call, policy: RetryPolicy, deadline: float | None = None) -> Op[Job]:
+    response = yield from request(call, policy, deadline)
     return decoded(response, "a job", Job.model_validate)
 
 
@@ -128,8 +170,9 @@ def submit(
     return (yield from _job(endpoints.task_call(task, inputs, options, idempotency_key), policy))
 
 
-def get_job(job: Job | str, policy: RetryPolicy) -> Op[Job]:
-    return (yield from _job(endpoints.job_call(job), policy))
+def get_job(job: Job | str, policy: RetryPolicy, deadline: float | None = None) -> Op[Job]:
+    """The job as the service shows it now (retries ending by ``deadline``)."""
+    return (yield from _job(endpoints.job_call(job), policy, deadline))
 
 
 def cancel(job: Job | str, policy: RetryPolicy) -> Op[Job]:
@@ -216,22 +259,55 @@ def wait(
 ) -> Op[Job]:
     """Follow a job until it ends, reporting its progress; the succeeded job, else ``JobFailed``,
     ``JobCancelled`` or (after ``timeout_s``) ``WaitTimeout``. The event stream is followed first; if it
-    cannot be opened or drops before its ``end`` event, the job is polled every ``poll_s`` seconds. On the
-    stream the deadline is checked at each line (a quiet stream sends one every 15 s)."""
-    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    cannot be opened or drops before its ``end`` event, the job is polled every ``poll_s`` seconds.
+    ``timeout_s`` is a deadline for the whole wait: every request and every read of the stream ends by
+    it (a stream that drips bytes without a newline too); then one last status read, of at most
+    ``LAST_LOOK_S``, says whether the job ended meanwhile or gives ``WaitTimeout`` its state."""
+    deadline = deadlines.after(timeout_s)
     try:
         current = yield from follow_events(job, reporter, deadline)
         while current is None or not current.done:
-            current = yield from get_job(job, policy)
-            reporter.update(current.progress_event())
-            if current.done:
+            if deadlines.passed(deadline):
+                current = yield from _last_look(job, timeout_s)
                 break
-            if deadline is not None and time.monotonic() >= deadline:
-                raise WaitTimeout(current, timeout_s)
-            yield Sleep(poll_s)
+            current = yield from _poll(job, policy, deadline)
+            if current is None:
+                continue  # the read ran to the deadline
+            reporter.update(current.progress_event())
+            if not current.done:
+                yield Sleep(_nap(poll_s, deadline))
     finally:
         reporter.close()
     return finished(current)
+
+
+def _poll(job: Job | str, policy: RetryPolicy, deadline: float | None) -> Op[Job | None]:
+    """The job now; None when its read (or a retry's pause) ran to ``deadline``."""
+    try:
+        return (yield from get_job(job, policy, deadline))
+    except RequestTimeout:
+        if not deadlines.passed(deadline):
+            raise  # the client's own timeout, with time left to wait
+        return None
+
+
+def _nap(poll_s: float, deadline: float | None) -> float:
+    """The pause before the next poll: ``poll_s``, cut to the time left."""
+    left = deadlines.remaining(deadline)
+    return poll_s if left is None else max(0.0, min(poll_s, left))
+
+
+def _last_look(job: Job | str, timeout_s: float) -> Op[Job]:
+    """The job, if a status read within ``LAST_LOOK_S`` shows it ended; else ``WaitTimeout`` with its
+    last state (None when that read failed too)."""
+    last = job if isinstance(job, Job) else None
+    try:
+        last = yield from get_job(job, NO_RETRY, deadlines.after(LAST_LOOK_S))
+    except (ConnectionFailed, TooManyRequests, ServiceUnavailable) as exc:  # RequestTimeout included
+        log.info("no last look at the job (%s)", exc)
+    if last is not None and last.done:
+        return last
+    raise WaitTimeout(last, timeout_s, endpoints.job_id(job))
 
 
 def follow_events(job: Job | str, reporter: Reporter, deadline: float | None) -> Op[Job | None]:
@@ -239,8 +315,8 @@ def follow_events(job: Job | str, reporter: Reporter, deadline: float | None) ->
     or None when the stream could not be opened, dropped, or ran past ``deadline`` (``time.monotonic``).
     A 401 or 404 is raised: polling would get the same."""
     try:
-        response = yield Open(endpoints.events_call(job))
-    except ConnectionFailed as exc:
+        response = yield Open(endpoints.events_call(job), deadline)
+    except ConnectionFailed as exc:  # RequestTimeout included: polling decides what comes next
         log.info("no event stream (%s); polling", exc)
         return None
     if response.status_code >= 400:
@@ -271,8 +347,8 @@ def _read_events(reporter: Reporter, deadline: float | None, response: httpx.Res
     """The job of the stream's ``end`` event (None: the stream ended or ran past ``deadline``); an event
     whose data is not what the service sends is a ``NemfProtocolError``."""
     parser = EventParser()
-    while deadline is None or time.monotonic() < deadline:
-        line = yield ReadLine()
+    while not deadlines.passed(deadline):
+        line = yield ReadLine(deadline)
         if line is None:
             return None
         event = parser.feed(line)
