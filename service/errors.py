@@ -19,6 +19,7 @@ from nemf_core.errors import (
     TaskInputError,
 )
 from service.jobs.store import IdempotencyConflictError, QueueFullError, StoreUnavailableError
+from service.limits import ERROR_DETAIL_BYTES, ResultTooLarge, bounded_errors, brief
 
 TYPE_BASE = "urn:nemf:problem:"
 QUEUE_RETRY_AFTER_S = 5
@@ -26,7 +27,11 @@ STORE_RETRY_AFTER_S = 10
 
 
 class Problem(Exception):
-    """An error to answer with a problem-details body (``slug``: the type's last part)."""
+    """An error to answer with a problem-details body (``slug``: the type's last part).
+
+    Its document is bounded whatever it echoes (``service.limits``): ``detail`` and each entry's
+    ``field`` and ``message`` are cut (``brief``), ``errors`` keeps its first ``ERROR_ENTRIES`` entries
+    and ``errors_left_out`` counts the rest, which the detail also says."""
 
     def __init__(
         self,
@@ -37,9 +42,16 @@ class Problem(Exception):
         slug: str | None = None,
         headers: dict[str, str] | None = None,
     ):
+        self.errors, self.errors_left_out = bounded_errors(errors or [])
+        if self.errors_left_out:
+            noun = "error" if self.errors_left_out == 1 else "errors"
+            detail = (
+                f"{brief(detail, ERROR_DETAIL_BYTES - 64)} ({self.errors_left_out:,} more {noun} left out)"
+            )
+        detail = brief(detail, ERROR_DETAIL_BYTES)
         super().__init__(detail)
         self.status, self.title, self.detail = status, title, detail
-        self.errors, self.slug, self.headers = errors or [], slug, headers or {}
+        self.slug, self.headers = slug, headers or {}
 
     @property
     def type(self) -> str:
@@ -74,6 +86,7 @@ class _Rule:
 # the first rule whose class the exception is an instance of applies (BVHError is a MotionFormatError)
 RULES: tuple[tuple[type[Exception], _Rule], ...] = (
     (MotionFormatError, _Rule(422, "Invalid motion input", "invalid-motion")),
+    (ResultTooLarge, _Rule(422, "Result too large", "result-too-large")),
     (SkeletonMismatchError, _Rule(422, "Unusable input", "unusable-input")),
     (RigMapError, _Rule(422, "Rig not mapped", "rig-not-mapped")),
     (TaskInputError, _Rule(422, "Unusable input", "unusable-input")),
@@ -100,6 +113,8 @@ def _errors(exc: Exception) -> list[dict]:
             for joint in exc.unmapped
         ]
         return [field_error("rig", str(exc)), *unmapped]
+    if isinstance(exc, ResultTooLarge):  # one entry per field that sets a factor of its size
+        return [field_error(name, message) for name, message in exc.errors]
     if isinstance(exc, (SkeletonMismatchError, TaskInputError)):
         return [field_error("body", str(exc))]
     return []
@@ -117,9 +132,11 @@ def problem_of(exc: Exception) -> Problem | None:
 
 
 def job_error(exc: Exception) -> dict:
-    """A failed job's ``error``: ``{type, title, detail, errors}`` of ``problem_of(exc)``; an exception
-    with no rule is ``{"title": "Job failed", "detail": "<its type>: <its message>"}``."""
+    """A failed job's ``error``: ``{type, title, detail, errors}`` of ``problem_of(exc)`` (and
+    ``errors_left_out`` where some were); an exception with no rule is ``{"title": "Job failed",
+    "detail": "<its type>: <its message>"}``, its message cut as a problem's detail is."""
     problem = problem_of(exc)
     if problem is None:
-        return {"title": "Job failed", "detail": f"{type(exc).__name__}: {exc}"}
-    return {"type": problem.type, "title": problem.title, "detail": problem.detail, "errors": problem.errors}
+        return {"title": "Job failed", "detail": brief(f"{type(exc).__name__}: {exc}", ERROR_DETAIL_BYTES)}
+    error = {"type": problem.type, "title": problem.title, "detail": problem.detail, "errors": problem.errors}
+    return error | ({"errors_left_out": problem.errors_left_out} if problem.errors_left_out else {})

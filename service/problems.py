@@ -1,8 +1,10 @@
 """One error format for every response: RFC 9457 problem details (``application/problem+json``).
 
-A body is ``{"type", "title", "status", "detail", "errors": [{"field", "message", "line"?}]}``. Which
-exception is which problem is decided in one place, ``service.errors`` (the core's exceptions, the job
-store's, ``Problem``); the handlers here answer with it, and map request validation onto the same format.
+A body is ``{"type", "title", "status", "detail", "errors": [{"field", "message", "line"?}]}``, bounded
+so that it stays under 64 kB whatever the request held (``service.limits``: at most 32 entries, with
+``errors_left_out`` counting the rest, and every echoed value cut). Which exception is which problem is
+decided in one place, ``service.errors`` (the core's exceptions, the job store's, ``Problem``); the
+handlers here answer with it, and map request validation onto the same format.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ _ERROR_TEXT = {
     415: "a body of another type than JSON (application/json) or, where taken, BVH (text/plain); also a BVH "
     "file sent as JSON",
     422: "invalid input: malformed JSON or BVH (with its line), non-finite numbers, unknown joints, "
-    "frames out of range, bad quaternions, or over a frame, keyframe or iteration limit",
+    "frames out of range, bad quaternions, or over a frame, keyframe, iteration, End Site, rig-map or "
+    "result-size limit",
     429: "the job queue is full; retry after the Retry-After header's seconds",
     503: "the model is not loaded or the job store is unavailable",
 }
@@ -51,8 +54,13 @@ _PROBLEM_SCHEMA = {
                     "field": {"type": "string"},
                     "message": {"type": "string"},
                     "line": {"type": "integer"},
+                    "column": {"type": "integer"},
                 },
             },
+        },
+        "errors_left_out": {
+            "type": "integer",
+            "description": "entries of errors left out (service.limits.ERROR_ENTRIES are kept)",
         },
     },
 }
@@ -74,6 +82,8 @@ def problem_response(problem: Problem) -> JSONResponse:
         "detail": problem.detail,
         "errors": problem.errors,
     }
+    if problem.errors_left_out:
+        body["errors_left_out"] = problem.errors_left_out
     return JSONResponse(body, status_code=problem.status, media_type=MEDIA_TYPE, headers=problem.headers)
 
 

@@ -17,6 +17,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchema
 
 from nemf_core.io.formats import FPS_RANGE as MOTION_FPS_RANGE
+from nemf_core.io.formats import MAX_RIG_MAP_ENTRIES
 from nemf_core.io.json_motion import ROTATION_FORMATS
 from nemf_core.motion.skeleton import UNIT_SCALE
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS
@@ -56,8 +57,8 @@ _OPTIONS = {  # the options shared by motion and keyframe documents
 }
 MOTION_DOCUMENT = {
     "type": "object",
-    "description": "a JSON motion document (README: JSON motion format): root_positions (T, 3) in units, "
-    "rotations (T, J, *format shape) local, in the order of joints",
+    "description": "a JSON motion document (docs/guide/formats.md#json-motion-format): root_positions "
+    "(T, 3) in units, rotations (T, J, *format shape) local, in the order of joints",
     "required": ["fps", "joints", "root_positions", "rotations"],
     "properties": {
         **_OPTIONS,
@@ -69,8 +70,9 @@ MOTION_DOCUMENT = {
 }
 KEYFRAME_DOCUMENT = {
     "type": "object",
-    "description": "a keyframe document (README: Keyframe JSON): keyframes at strictly increasing frames in "
-    "[0, length), each with root_position, rotations (all joints, or an object of some), or both",
+    "description": "a keyframe document (docs/guide/formats.md#keyframe-json): keyframes at strictly "
+    "increasing frames in [0, length), each with root_position, rotations (all joints, or an object of "
+    "some), or both",
     "required": ["fps", "length", "keyframes"],
     "properties": {
         **_OPTIONS,
@@ -99,7 +101,8 @@ KEYFRAME_DOCUMENT = {
 MotionDocument = Annotated[dict[str, Any], WithJsonSchema(MOTION_DOCUMENT)]
 KeyframeDocument = Annotated[dict[str, Any], WithJsonSchema(KEYFRAME_DOCUMENT)]
 MotionDoc = Field(
-    ..., description="a JSON motion document (README: JSON motion format) on the model's skeleton"
+    ...,
+    description="a JSON motion document (docs/guide/formats.md#json-motion-format) on the model's skeleton",
 )
 
 
@@ -108,8 +111,15 @@ class RequestModel(BaseModel):
 
 
 def _rig(value: Any) -> str | dict[str, str]:
+    """A rig option: a preset name, or a map of at most ``MAX_RIG_MAP_ENTRIES`` model joint -> user joint
+    names (refused by its size before its entries are looked at: a model has no more joints)."""
     if isinstance(value, str):
         return value
+    if isinstance(value, dict) and len(value) > MAX_RIG_MAP_ENTRIES:
+        raise ValueError(
+            f"a rig map has at most {MAX_RIG_MAP_ENTRIES:,} entries (one per model joint), this one "
+            f"{len(value):,}"
+        )
     if isinstance(value, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
         return value
     raise ValueError("must be auto, a rig preset name (GET /v1/rigs) or an object {model joint: your joint}")
@@ -122,7 +132,11 @@ RigOption = Annotated[
         {
             "anyOf": [
                 {"type": "string", "description": "auto or a preset name (GET /v1/rigs)"},
-                {"type": "object", "additionalProperties": {"type": "string"}},
+                {
+                    "type": "object",
+                    "additionalProperties": {"type": "string"},
+                    "maxProperties": MAX_RIG_MAP_ENTRIES,
+                },
             ],
             "default": "auto",
         }
@@ -166,7 +180,9 @@ class ReconstructQuery(OutputOptions):
 
 
 class InbetweenRequest(OutputOptions):
-    keyframes: KeyframeDocument = Field(..., description="a keyframe document (README: Keyframe JSON)")
+    keyframes: KeyframeDocument = Field(
+        ..., description="a keyframe document (docs/guide/formats.md#keyframe-json)"
+    )
     iterations: int | None = Field(
         None,
         ge=ITERATIONS_MIN,
@@ -178,9 +194,10 @@ class InbetweenRequest(OutputOptions):
         description="where the optimization starts: the keyframe encoder's latents (auto, where the model "
         "has one) or the prior's encoding of the SLERP fill (slerp, the paper's start)",
     )
-    method: Literal["nemf", "transition", "transition+nemf"] = Field(
-        "nemf",
-        description="how the frames between keys are made: nemf (the NeMF field's latents optimized "
+    method: Literal["auto", "nemf", "transition", "transition+nemf"] = Field(
+        "auto",
+        description="how the frames between keys are made: auto (the model's chosen method where the "
+        "keys allow it, GET /v1/model: inbetween.method, else nemf), nemf (the NeMF field's latents optimized "
         "against the keys), transition (the model's transition model alone: a learned correction of "
         "SLERP/LERP in pose space, no optimization) or transition+nemf (the transition model's result "
         "refined by the optimization); the transition methods need a model with a transition model "

@@ -13,6 +13,7 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 from nemf_core.optimization.iterations import MAX_ITERATIONS
 from service.jobs.store import DEFAULT_STORE_RETRY_S
 from service.jobs.stores import parse_database
+from service.limits import MAX_RESULT_VALUES
 
 API_KEY = re.compile(r"[!-~]+")  # what a NEMF_API_KEY may be (Settings._header_safe_key)
 MAX_DEFAULT_WORKERS = 8  # each worker process holds the model once; more workers must be asked for
@@ -34,8 +35,8 @@ class Settings(BaseSettings):
     ``MAX_DEFAULT_WORKERS``. A test-time optimization at batch 1 gains nothing from a second torch thread
     on a quiet machine, and beside one busy core a two-thread worker ran 3.7-4.4x slower than a
     one-thread worker, while one-thread workers barely noticed the busy core (``nemf bench service`` and
-    ``nemf bench --busy 1 ...``; README, "Threads and workers"). ``cors_origins`` reads a comma-separated
-    list from the environment.
+    ``nemf bench --busy 1 ...``; docs/guide/service.md#threads-and-workers). ``cors_origins`` reads a
+    comma-separated list from the environment.
     """
 
     # errors name the setting but never echo its value: the environment holds the API key
@@ -51,6 +52,9 @@ class Settings(BaseSettings):
     # in-betweening likewise takes keyframes longer than a clip, in overlapping windows
     max_inbetween_frames: int = Field(512, ge=1)
     max_keyframes: int = Field(128, ge=1)
+    # rotation values of one job's result, frames x joints x motions x values per rotation, checked at the
+    # door (service.limits: its default, and why; the other limits of a request and its answers)
+    max_result_values: int = Field(MAX_RESULT_VALUES, ge=1)
     max_iterations: int = Field(MAX_ITERATIONS, ge=0)  # the core's documented limit
     # queued in-betweenings of one length and iteration count that a worker runs in one optimization
     batch_size: int = Field(8, ge=1, le=64)

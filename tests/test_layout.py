@@ -1,5 +1,5 @@
 """The tree shows the pipeline: each room of ``nemf_core`` imports only rooms below it, the library never
-reaches the applications or the service, and the README's layout section names what is there."""
+reaches the applications or the service, and the docs' layout page names what is there."""
 
 from __future__ import annotations
 
@@ -81,13 +81,12 @@ def test_importing_the_command_line_does_not_import_torch():
 
 
 def _layout_block() -> list[str]:
-    readme = (ROOT / "README.md").read_text()
-    section = readme.split("\n## Layout\n", 1)[1]
-    block = re.search(r"```\n(.*?)```", section, re.S).group(1)
+    page = (ROOT / "docs" / "development" / "layout.md").read_text()  # the docs site's Layout page
+    block = re.search(r"```\n(.*?)```", page, re.S).group(1)
     return [line.split()[0] for line in block.splitlines() if line.strip() and not line.startswith(" ")]
 
 
-def test_the_readme_layout_names_existing_paths_and_every_package():
+def test_the_layout_page_names_existing_paths_and_every_package():
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
     folders = {str(Path(f).parent) + "/" for f in tracked}
     named = _layout_block()

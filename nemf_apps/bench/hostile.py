@@ -11,6 +11,9 @@ clients of one step, and the health prober that measures what they cost the serv
   the seconds each answer took.
 - **health prober**: ``GET /health/live`` on a fresh connection every ``HEALTH_EVERY_S`` seconds;
   latencies of the 200 answers in milliseconds, and the probes that got another status or none.
+- **refusals** (not a client): each input of ``nemf_apps.bench.refusals`` (rig maps, results, End Sites
+  that the service must refuse at the door) posted that many times to each fresh server before its
+  steps, each refusal timed and its answer measured.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ HEALTH_EVERY_S = 0.2
 HEALTH_TIMEOUT_S = 5.0
 DUPLICATE_JOINTS = 30_000  # with two frames of rotations: about 1.1 MB of JSON
 SLOW_HEAD = b"GET /health/live HTTP/1.1\r\nHost: nemf-bench\r\nX-Slow-Client: " + b"a" * 64 + b"\r\n\r\n"
-KINDS = ("slow", "invalid")
+KINDS = ("slow", "invalid", "refusals")
 
 
 @dataclass(frozen=True)
@@ -37,14 +40,21 @@ class HostileMix:
 
     slow: int = 0
     invalid: int = 0
+    refusals: int = 0  # posts of each refusal input per server (nemf_apps.bench.refusals), not clients
     byte_every_s: float = 1.0  # a slow client's pace
+
+    @property
+    def clients(self) -> int:
+        """Hostile clients that run beside the closed-loop ones (the refusals are posted apart)."""
+        return self.slow + self.invalid
 
     def label(self) -> str:
         return f"slow={self.slow},invalid={self.invalid}"
 
 
 def parse_hostile(text: str) -> HostileMix:
-    """``"slow=20,invalid=4"`` -> ``HostileMix(slow=20, invalid=4)``; a kind left out has none."""
+    """``"slow=20,invalid=4,refusals=3"`` -> ``HostileMix(slow=20, invalid=4, refusals=3)``; a kind left
+    out has none."""
     counts = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
         kind, _, count = (s.strip() for s in part.partition("="))
@@ -54,7 +64,7 @@ def parse_hostile(text: str) -> HostileMix:
             raise ValueError(f"the count of {kind!r} hostile clients must be a whole number, got {count!r}")
         counts[kind] = int(count)
     if sum(counts.values()) == 0:
-        raise ValueError(f"hostile mix {text!r} has no client; e.g. slow=20,invalid=4")
+        raise ValueError(f"hostile mix {text!r} has no client; e.g. slow=20,invalid=4,refusals=3")
     return HostileMix(**counts)
 
 

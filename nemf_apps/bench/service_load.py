@@ -24,7 +24,8 @@ With ``LoadConfig.hostile`` (``--hostile slow=20,invalid=4``) each step runs twi
 hostile clients beside the closed-loop ones (``nemf_apps.bench.hostile``: slow connections, large invalid
 bodies), both times with a health prober timing ``GET /health/live`` every 0.2 s; the rows are labelled
 ``hostile`` (``none`` or the mix) and the ``all`` row carries the prober's percentiles and the hostile
-clients' counts.
+clients' counts. With ``refusals=N`` in the mix, each fresh server first gets every input of
+``nemf_apps.bench.refusals`` ``N`` times, each refusal timed and its answer measured.
 """
 
 from __future__ import annotations
@@ -111,8 +112,9 @@ def kind_sequence(mix: tuple[tuple[str, int], ...]) -> list[str]:
 
 
 def keyframes_from_motion(doc: dict, count: int, frames: int | None = None) -> dict:
-    """A keyframe document (README: Keyframe JSON) holding ``count`` full poses of the JSON motion ``doc``
-    (``quat_wxyz``), at evenly spaced frames of its first ``frames`` frames (default: all)."""
+    """A keyframe document (docs/guide/formats.md#keyframe-json) holding ``count`` full poses of the JSON
+    motion ``doc`` (``quat_wxyz``), at evenly spaced frames of its first ``frames`` frames (default:
+    all)."""
     total = len(doc["rotations"]) if frames is None else frames
     if not 1 <= total <= len(doc["rotations"]):
         raise ValueError(f"frames must be 1..{len(doc['rotations'])}, got {total}")
@@ -407,10 +409,10 @@ async def _run_step(base_url: str, bodies: RequestBodies, cfg: LoadConfig) -> St
 
 
 def variants(load: LoadConfig) -> list[LoadConfig]:
-    """The steps to run at one concurrency: ``load`` alone, or, with a hostile mix, first without it and
-    then with it (the health prober in both)."""
-    if load.hostile is None:
-        return [load]
+    """The steps to run at one concurrency: ``load`` alone, or, with a hostile mix of clients, first
+    without it and then with it (the health prober in both); a mix of refusals alone runs no client."""
+    if load.hostile is None or not load.hostile.clients:
+        return [replace(load, hostile=None)]
     return [replace(load, hostile=None, probe_health=True), replace(load, probe_health=True)]
 
 
@@ -664,12 +666,16 @@ def benchmark_service(
     ``postgres``: an API replica and ``nemf worker`` processes on a throwaway PostgreSQL, ``served_postgres``),
     then one step per concurrency (``load`` with its ``concurrency`` replaced). Returns the summary rows of
     every step (``StepResult.rows``), labelled with ``backend``, ``workers``, ``queue_limit`` and the
-    in-betweening job's ``iterations``, ``keyframes`` and ``frames``."""
+    in-betweening job's ``iterations``, ``keyframes`` and ``frames``; with ``load.hostile.refusals``,
+    first a row per refusal input and deployment (``nemf_apps.bench.refusals``: a ``refusal`` key,
+    ``backend`` and ``workers``), timed on the fresh server before its steps."""
     rows = []
     with _backend_servers(list(backends)) as factories:
         for backend in backends:
             for w in workers:
                 with factories[backend](w, queue_limit, checkpoint, threads_per_worker) as base_url:
+                    labels = {"backend": backend, "workers": w}
+                    rows += [labels | r for r in _refusal_rows(base_url, load.hostile, progress)]
                     bodies = prepare_bodies(base_url, w, keyframes, frames, load.iterations)
                     for c in concurrencies:
                         if progress is not None:
@@ -678,6 +684,18 @@ def benchmark_service(
                             step = _step_rows(base_url, bodies, cfg, w, queue_limit, threads_per_worker)
                             rows += [{"backend": backend} | r for r in step]
     return rows
+
+
+def _refusal_rows(
+    base_url: str, hostile: HostileMix | None, progress: Callable[[str], None] | None
+) -> list[dict]:
+    """``nemf_apps.bench.refusals.time_refusals`` on a fresh server, ``hostile.refusals`` posts of each
+    input (none without a mix or refusals)."""
+    if hostile is None or not hostile.refusals:
+        return []
+    from nemf_apps.bench.refusals import time_refusals
+
+    return time_refusals(base_url, hostile.refusals, progress)
 
 
 def _step_rows(

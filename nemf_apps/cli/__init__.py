@@ -8,7 +8,9 @@ from nemf_apps.cli import bench, convert, data, db, info, serve, tasks, train, v
 
 app = typer.Typer(
     name="nemf",
-    help="Neural Motion Fields: motion data, models and motion tasks on any BVH skeleton.",
+    help="Neural Motion Fields: motion data, models and motion tasks. The model's tasks need a humanoid "
+    "rig that maps onto its joints (a preset or --rig map.json); reading, writing and `nemf fit` take any "
+    "skeleton.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

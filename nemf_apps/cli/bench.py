@@ -1,4 +1,4 @@
-"""``nemf bench ...``: benchmarks that print the figures quoted in the README and issue notes."""
+"""``nemf bench ...``: benchmarks that print the figures quoted in docs/results/ and issue notes."""
 
 from __future__ import annotations
 

@@ -7,7 +7,8 @@ It prints one markdown table per worker count (a row per job kind and one for al
 concurrency), then how throughput grows from the first to the last worker count, when the queue first
 filled, and whether every accepted job completed. With ``--hostile`` those come from the steps without
 hostile clients, and a further table puts each step without and with them side by side: job throughput,
-``/health/live`` latency percentiles and what became of the hostile clients.
+``/health/live`` latency percentiles and what became of the hostile clients; with ``--hostile
+refusals=N``, a table of the inputs refused at the door first (``nemf_apps.bench.refusals``).
 """
 
 from __future__ import annotations
@@ -185,6 +186,18 @@ def _print_tables(
             typer.echo(line)
 
 
+def _print_refusals(rows: list[dict]) -> list[dict]:
+    """Print the refusal rows' table and findings (``--hostile refusals=N``), if any; the other rows."""
+    from nemf_apps.bench.refusals import refusal_findings, refusal_table, split_refusals
+
+    refusals, rows = split_refusals(rows)
+    if refusals:
+        typer.echo("\nhostile inputs the service must refuse at the door, each posted to a fresh server")
+        for line in [*refusal_table(refusals), "", *refusal_findings(refusals)]:
+            typer.echo(line)
+    return rows
+
+
 def _print_calm(
     rows: list[dict], workers: list[int], duration: float | None, requests: int | None, mix: str
 ) -> None:
@@ -281,9 +294,11 @@ def service(
     hostile: Annotated[
         str | None,
         typer.Option(
-            help="also run each step with hostile clients beside the closed-loop ones, e.g. slow=20,invalid=4: "
-            "connections sending a request head a byte a second, clients posting ~1 MB invalid bodies; "
-            "both runs time GET /health/live every 0.2 s"
+            help="also run each step with hostile clients beside the closed-loop ones, e.g. "
+            "slow=20,invalid=4,refusals=3: connections sending a request head a byte a second, clients "
+            "posting ~1 MB invalid bodies (both runs time GET /health/live every 0.2 s); refusals=N posts "
+            "each input the service must refuse at the door (huge rig maps, results, End Sites) N times "
+            "to each fresh server first, timing each refusal and its answer's size"
         ),
     ] = None,
 ) -> None:
@@ -355,6 +370,7 @@ def service(
     if as_json:
         typer.echo(json.dumps(rows))
         return
+    rows = _print_refusals(rows)
     if len(backends) == 1:
         _print_tables(rows, worker_counts, duration, requests, mix)
         return

@@ -58,7 +58,7 @@ def serve(
     ] = False,
 ) -> None:
     """Serve the motion tasks over HTTP; other settings come from NEMF_* environment variables
-    (README, "The service"). Each worker process holds the model and runs one job (or one batch) at a
+    (docs/guide/service.md). Each worker process holds the model and runs one job (or one batch) at a
     time."""
     import uvicorn
 

@@ -34,7 +34,10 @@ DEFAULT_THREADS = (
     1  # one optimization at batch 1 gains nothing from a second thread, and loses 2x beside a busy core
 )
 ThreadsOpt = Annotated[
-    int, typer.Option(min=1, help="torch CPU threads (1 by default: see the README's 'Threads and workers')")
+    int,
+    typer.Option(
+        min=1, help="torch CPU threads (1 by default: see docs/guide/service.md#threads-and-workers)"
+    ),
 ]
 
 
@@ -134,7 +137,10 @@ def reconstruct(
 
 def inbetween(
     keyframes: Annotated[
-        Path, typer.Argument(help="keyframe JSON (see README)", exists=True, dir_okay=False)
+        Path,
+        typer.Argument(
+            help="keyframe JSON (see docs/guide/formats.md#keyframe-json)", exists=True, dir_okay=False
+        ),
     ],
     dst: Annotated[Path, typer.Argument(help="output motion (.bvh, .json or .glb)", dir_okay=False)],
     iterations: Annotated[
@@ -155,10 +161,11 @@ def inbetween(
     method: Annotated[
         str,
         typer.Option(
-            help="nemf (the NeMF optimization), transition (the checkpoint's transition model alone) or "
-            "transition+nemf (its result refined by the optimization)"
+            help="auto (the checkpoint's chosen method where it can run, else nemf), nemf (the NeMF "
+            "optimization), transition (the checkpoint's transition model alone) or transition+nemf (its "
+            "result refined by the optimization)"
         ),
-    ] = "nemf",
+    ] = "auto",
     foot_lock: Annotated[
         bool, typer.Option("--foot-lock/--no-foot-lock", help="pin planted feet afterwards (two-bone IK)")
     ] = False,
@@ -184,15 +191,17 @@ def inbetween(
         use_threads(threads)
         from nemf_core.io import keyframes as kfio
         from nemf_core.model.checkpoint import load_checkpoint
-        from nemf_core.tasks.inbetween import check_method, default_iterations, uses_encoder
+        from nemf_core.tasks.inbetween import auto_method, check_method, default_iterations, uses_encoder
         from nemf_core.tasks.inbetween import inbetween as run
 
         model = load_checkpoint(checkpoint)
         uses_encoder(model, start)  # an unknown start, or encoder without one, fails before any work
         check_method(model, method)  # likewise an unknown method, or a transition one without the model
-        n = 0 if method == "transition" else default_iterations(model) if iterations is None else iterations
         # any rate; longer than a clip: in windows; on the document's own rig when it has a skeleton
         kf = kfio.load(keyframes, keyframe_skeleton(keyframes, model.skeleton))
+        if method == "auto":
+            method = auto_method(model, kf.length, kf.fps)
+        n = 0 if method == "transition" else default_iterations(model) if iterations is None else iterations
         with progress_bar(n) as progress:
             out = run(
                 model,

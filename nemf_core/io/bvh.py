@@ -13,8 +13,9 @@ Reading conventions (stated here once):
 - Lengths carry no unit in BVH; ``units`` (default centimetres) and ``up_axis`` (default y) label them.
 
 A malformed file raises :class:`~nemf_core.errors.BVHError` with the 1-based line number; so do more than
-``MAX_JOINTS`` joints, a joint name that ``check_joint_name`` refuses and any number over ``MAX_ABS_VALUE``
-in magnitude. Reading and writing take time linear in the file and walk the hierarchy without recursion.
+``MAX_JOINTS`` joints or ``MAX_END_SITES`` End Sites (at the first one over the limit), a joint name that
+``check_joint_name`` refuses and any number over ``MAX_ABS_VALUE`` in magnitude. Reading and writing take
+time linear in the file and walk the hierarchy without recursion.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 import torch
 
 from nemf_core.errors import BVHError
-from nemf_core.io.formats import FPS_RANGE, MAX_ABS_VALUE
+from nemf_core.io.formats import FPS_RANGE, MAX_ABS_VALUE, MAX_END_SITES
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.skeleton import FOLD_TOLERANCE, MAX_JOINTS, Skeleton, check_joint_name
 from nemf_core.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quat, quat_to_matrix
@@ -177,6 +178,8 @@ class _HierarchyReader:
     def _end_site(self, tokens: list[str], line: int) -> None:
         if not self._in_joint():
             raise BVHError("End Site outside a joint block", line=line)
+        if len(self.ends) == MAX_END_SITES:
+            raise BVHError(f"more than {MAX_END_SITES} End Sites, the limit", line=line)
         self.pending = _EndSite(parent=self.stack[-1].index, line=line)
         self.ends.append(self.pending)
 

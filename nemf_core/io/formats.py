@@ -3,8 +3,9 @@
 ``MOTION_SUFFIXES``: file extensions of motion files that are read (and written); ``OUTPUT_SUFFIXES``: those
 that are written, binary glTF (``.glb``, writing only) included. ``ROTATION_FORMATS``: the rotation formats of the
 JSON motion and keyframe documents, each with the shape of one joint's rotation. ``MAX_ABS_VALUE`` and
-``FPS_RANGE``: the numbers every reader (BVH, JSON motion, keyframes) accepts. The joint limit is the
-skeleton's (``nemf_core.motion.skeleton.MAX_JOINTS``).
+``FPS_RANGE``: the numbers every reader (BVH, JSON motion, keyframes) accepts; ``MAX_END_SITES``: the End
+Sites a skeleton may have; ``MAX_RIG_MAP_ENTRIES``: the entries of a rig map (a file, or a request's
+``rig``). The joint limit is the skeleton's (``nemf_core.motion.skeleton.MAX_JOINTS``, 1,024).
 """
 
 from __future__ import annotations
@@ -20,6 +21,14 @@ value is a mistake, its square would overflow float32 in the networks, and an Eu
 degrees turns into NaN on the way to a rotation matrix."""
 FPS_RANGE = (0.5, 1000.0)
 """Frame rates a motion may have, inclusive (a BVH Frame Time of 0.001 to 2 seconds)."""
+MAX_END_SITES = 1024
+"""End Sites a skeleton may have (BVH ``End Site`` blocks, a JSON skeleton block's ``end_sites``): as many
+as it may have joints (``MAX_JOINTS``), since exporters write one on each leaf joint. Beyond it a file is
+refused at the first End Site over the limit; 100,000 of them were once read and carried into every
+result and glTF file."""
+MAX_RIG_MAP_ENTRIES = 1024
+"""Entries of a rig map (model joint -> user joint): one per model joint at most, and a skeleton has at most
+``MAX_JOINTS`` joints; a larger map is refused by its size, before any entry is looked at."""
 
 
 def check_motion_path(path: str | Path) -> str:

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from nemf_core.errors import MotionFormatError
-from nemf_core.io.formats import FPS_RANGE, MAX_ABS_VALUE, ROTATION_FORMATS
+from nemf_core.io.formats import FPS_RANGE, MAX_ABS_VALUE, MAX_END_SITES, ROTATION_FORMATS
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.skeleton import MAX_JOINTS, Skeleton, check_joint_name, unit_factor
 from nemf_core.rotations import (
@@ -294,6 +294,8 @@ def skeleton_from_doc(doc: dict, units: str) -> Skeleton:
         integer(p, f"skeleton.parents[{j}]", -1, J - 1, "a joint index (-1 for the root)")
     offsets = numeric_array(block["offsets"], (J, 3), "skeleton.offsets")
     ends = block.get("end_sites", [])
+    if isinstance(ends, list) and len(ends) > MAX_END_SITES:
+        raise _error(f"{len(ends)} End Sites is more than the limit of {MAX_END_SITES}", "skeleton.end_sites")
     if not isinstance(ends, list) or not all(isinstance(e, dict) for e in ends):
         raise _error("must be a list of {joint, offset} objects", "skeleton.end_sites")
     up_axis = block.get("up_axis", "y")

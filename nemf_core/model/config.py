@@ -1,7 +1,8 @@
 """Typed model configurations. A config is saved inside every checkpoint, so the file alone rebuilds the model.
 
 Named configs: ``paper`` (the sizes of the NeMF paper and supplement) and ``default`` (chosen by
-measurement to train well within about 90 minutes on a 2-core CPU; see README "Training"), and ``tiny`` for tests.
+measurement to train well within about 90 minutes on a 2-core CPU; see
+docs/results/models.md#the-bundled-model-and-how-its-config-was-chosen), and ``tiny`` for tests.
 """
 
 from __future__ import annotations

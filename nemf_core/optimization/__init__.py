@@ -1,7 +1,8 @@
 """Test-time optimization (docs/method.md section 4): fit the latents of a frozen model to observations.
 
-The iteration constants (``iterations.py``) load with the package; the optimizer and its targets, which
-need torch, load on first use, so that ``nemf_core.optimization.iterations`` imports without torch.
+The iteration constants (``iterations.py``) and the stop hook of every task (``stopping.py``) load with
+the package; the optimizer and its targets, which need torch, load on first use, so that
+``nemf_core.optimization.iterations`` imports without torch.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from importlib import import_module
 from typing import TYPE_CHECKING
 
 from nemf_core.optimization.iterations import DEFAULT_ITERATIONS, MAX_ITERATIONS, check_iterations
+from nemf_core.optimization.stopping import TaskStopped, stop_point
 
 if TYPE_CHECKING:
     from nemf_core.optimization.engine import OptimizationResult, TTOConfig, optimize_latents
@@ -34,7 +36,9 @@ __all__ = [
     "MAX_ITERATIONS",
     "OptimizationResult",
     "TTOConfig",
+    "TaskStopped",
     "Targets",
     "check_iterations",
     "optimize_latents",
+    "stop_point",
 ]

@@ -188,8 +188,9 @@ def optimize_latents(
 
     Each clip's result is the one it gets alone (the sum of the clips' energies is minimized; see the
     module docstring); ``losses`` and ``callback`` get the mean of the clips' energies. Cancellation is
-    cooperative: ``should_stop()`` is checked before every iteration, and the latents reached so far
-    are returned with ``cancelled=True``. ``clip_callback`` gets each clip's own energy after every
+    cooperative: ``should_stop()`` is checked before every iteration (and, for B > 1, between its
+    clips), and the latents reached so far are returned with ``cancelled=True``; a task then raises
+    ``stopping.TaskStopped``. ``clip_callback`` gets each clip's own energy after every
     iteration (from the same decoding as the loss).
     """
     torch.manual_seed(cfg.seed)
@@ -253,7 +254,8 @@ def _optimize_lockstep(
     """:func:`optimize_latents` of B > 1 clips, each exactly as alone (the module docstring): every
     iteration decodes, scores and back-propagates clip after clip as a batch of one (from its own
     contiguous targets, kinematics and weights, made as alone), then one Adam step updates the 2B
-    latent tensors, each by itself."""
+    latent tensors, each by itself. ``should_stop`` is also checked between clips (a batch of many
+    windows makes one iteration long): stopped there, the latents are those before the iteration."""
     B = z_local.shape[0]
     zls = [z.detach().clone().requires_grad_(True) for z in z_local.split(1)]
     zgs = [z.detach().clone().requires_grad_(True) for z in z_global.split(1)]
@@ -285,7 +287,9 @@ def _optimize_lockstep(
         opt.zero_grad(set_to_none=True)
         energies: list[float] = []
         own: list[float] = []
-        for (one, kin, weights), zl, zg in zip(clips, zls, zgs):
+        for b, ((one, kin, weights), zl, zg) in enumerate(zip(clips, zls, zgs)):
+            if b > 0 and should_stop is not None and should_stop():  # no step taken yet this iteration
+                return result(it, True)
             inputs = energy_inputs(model, zl, zg, one, cfg, kin, weights)
             total = _total(model, cfg, inputs, clip_mean=False)
             total.backward()

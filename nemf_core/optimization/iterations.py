@@ -13,9 +13,9 @@ rate 0.1, decayed to 0.07 and 0.049 at one and two thirds)."""
 MAX_ITERATIONS = 2000
 """The most iterations the applications accept by default: the command line enforces it, and the
 service's ``NEMF_MAX_ITERATIONS`` defaults to it. 2000 is 3.3 times the default, past which the energy
-barely moves; at the bundled model's 0.023 s per iteration (128 frames, one clip, one core; README
-"Speed") it is about 45 s per clip, where 1e8 iterations would run for weeks. The library functions
-themselves take any count."""
+barely moves; at the bundled model's 0.023 s per iteration (128 frames, one clip, one core;
+docs/results/speed.md#the-fused-paths) it is about 45 s per clip, where 1e8 iterations would run for
+weeks. The library functions themselves take any count."""
 
 
 def check_iterations(iterations: int, limit: int = MAX_ITERATIONS) -> int:

@@ -56,6 +56,7 @@ Going to the model, every user joint counts: world rotations are products along 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,6 +91,11 @@ SAME_REST_DEGREES = 2.0
 
 FADE_SECONDS = 0.2
 """How long ``restore_keys`` takes to fade a key's correction out beyond the first and last key."""
+
+
+Step = Callable[[], None]
+"""Called between the joints of a long retargeting loop (``RigBinding.from_model``, ``restore_keys``): a
+task's stop point (``optimization.stopping``), which raises to end the loop; None: nothing is called."""
 
 
 def _rest_positions(skeleton: Skeleton) -> np.ndarray:
@@ -260,10 +266,11 @@ class RigBinding:
 
     # ----- model -> user rig -----
 
-    def from_model(self, motion: Motion, source: Motion | None = None) -> Motion:
+    def from_model(self, motion: Motion, source: Motion | None = None, step: Step | None = None) -> Motion:
         """A motion on the model's skeleton -> the user rig, in the user's units, up axis, Euler orders
         and names. ``source``, a motion on the user rig with as many frames, gives the rotations of the
-        joints the model does not drive (module docstring); without it they stay at rest."""
+        joints the model does not drive (module docstring); without it they stay at rest. ``step`` is
+        called before each user joint (:data:`Step`)."""
         _check_skeleton(motion.skeleton, self.model, "the motion")
         motion = to_up_axis(motion, self.model.up_axis)
         T = motion.num_frames
@@ -297,6 +304,8 @@ class RigBinding:
         G = [eye] * Ju
         L = [eye] * Ju
         for j, p in enumerate(self.user.parents):
+            if step is not None:
+                step()
             Gp = G[p] if p >= 0 else eye
             if j in model_of:  # the model's rotation, exactly (its share when it shares one)
                 G[j] = targets[:, model_of[j]]
@@ -322,13 +331,16 @@ class RigBinding:
             root = hips - P[:, u_hips].numpy()
         return Motion(self.user, matrix_to_quat(local).numpy(), root * to_user, motion.fps)
 
-    def restore_keys(self, result: Motion, kf: Keyframes, fade: float = FADE_SECONDS) -> Motion:
+    def restore_keys(
+        self, result: Motion, kf: Keyframes, fade: float = FADE_SECONDS, step: Step | None = None
+    ) -> Motion:
         """``result`` (a motion on the user rig, ``kf.length`` frames at ``kf.fps``) with every value ``kf``
         gives restored exactly: local rotations where ``kf.rotation_mask``, the root position where
         ``kf.root_mask`` (in the user's units). The differences are faded into the neighbouring frames
         by an offset layer, so no key pops: per joint, the residual ``key * result^-1`` at each keyed
         frame, SLERPed between consecutive keys of that joint and eased out to identity over ``fade``
-        seconds before the first and after the last; root positions likewise, linearly."""
+        seconds before the first and after the last; root positions likewise, linearly. ``step`` is
+        called before each joint (:data:`Step`)."""
         _check_skeleton(result.skeleton, kf.skeleton, "the result")
         if result.num_frames != kf.length or abs(result.fps - kf.fps) > 1e-6 * kf.fps:
             raise TaskInputError(
@@ -341,6 +353,8 @@ class RigBinding:
         width = max(1, round(fade * kf.fps))
         rotations = result.rotations.copy()
         for j in range(result.skeleton.num_joints):
+            if step is not None:
+                step()
             given = kf.rotation_mask[:, j]
             if not given.any():
                 continue

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from nemf_core.errors import MotionFormatError, RigMapError
+from nemf_core.io.formats import MAX_RIG_MAP_ENTRIES
+from nemf_core.io.json_motion import shown
 from nemf_core.motion.skeleton import Skeleton
 from nemf_core.rig.presets import PRESETS, Preset, normalize_name
 
@@ -40,29 +42,62 @@ class RigMap:
         return dict(self.joints)
 
 
-def _user_joint(name: str, user: Skeleton) -> str | None:
-    """The user joint called ``name``, matched exactly or else by normalized name."""
+def _user_index(user: Skeleton) -> dict[str, str]:
+    """Normalized name -> the first user joint with it (``presets.normalize_name``), built once per map."""
+    index: dict[str, str] = {}
+    for name in user.names:
+        index.setdefault(normalize_name(name), name)
+    return index
+
+
+def _user_joint(name: str, user: Skeleton, index: dict[str, str]) -> str | None:
+    """The user joint called ``name``, matched exactly or else by normalized name (``index``:
+    ``_user_index(user)``), in time independent of the rig's size."""
     if name in user.index_of:
         return name
-    key = normalize_name(name)
-    return next((n for n in user.names if normalize_name(n) == key), None)
+    return index.get(normalize_name(name))
+
+
+def _not_model_joints(keys: list, model: Skeleton, most: int = 10) -> str:
+    """One problem for all the keys of a map that are not model joints: the first ``most`` (each shown
+    briefly, ``json_motion.shown``), how many more, and the model's joints once, so that its length
+    grows with neither the map's entries nor their size."""
+    first = ", ".join(shown(k) for k in keys[:most])
+    more = f" and {len(keys) - most:,} more" if len(keys) > most else ""
+    verb = "is not a model joint" if len(keys) == 1 else "are not model joints"
+    return f"{first}{more} {verb} (the model's are {list(model.names)})"
 
 
 def _overrides(rig: Mapping, user: Skeleton, model: Skeleton) -> tuple[dict[str, str], list[str], list[str]]:
     """A user map checked name by name: (model joint -> user joint, model joints whose user joint
-    ``user`` lacks, problems)."""
-    found, missing, problems = {}, [], []
+    ``user`` lacks, problems). Linear in the map's entries plus the rig's joints; each value is shown
+    briefly (``json_motion.shown``) and the keys that are not model joints make one problem."""
+    found, missing, problems, unknown = {}, [], [], []
+    index = _user_index(user)
     for key, value in rig.items():
         if key not in model.index_of:
-            problems.append(f"{key!r} is not a model joint (the model's are {list(model.names)})")
+            unknown.append(key)
         elif not isinstance(value, str):
-            problems.append(f"{key!r} must map to a joint name, got {value!r}")
-        elif (name := _user_joint(value, user)) is None:
+            problems.append(f"{key!r} must map to a joint name, got {shown(value)}")
+        elif (name := _user_joint(value, user, index)) is None:
             missing.append(key)
-            problems.append(f"{key!r} -> {value!r}: the rig has no joint {value!r}")
+            problems.append(f"{key!r} -> {shown(value)}: the rig has no joint {shown(value)}")
         else:
             found[key] = name
+    if unknown:
+        problems.insert(0, _not_model_joints(unknown, model))
     return found, missing, problems
+
+
+def _check_size(rig: Mapping) -> None:
+    """RigMapError for a map of more than ``MAX_RIG_MAP_ENTRIES`` entries, before any is looked at."""
+    if len(rig) > MAX_RIG_MAP_ENTRIES:
+        raise RigMapError(
+            [],
+            None,
+            f"the rig map has {len(rig):,} entries, more than the limit of {MAX_RIG_MAP_ENTRIES:,} "
+            "(one per model joint)",
+        )
 
 
 def check_rig_map(joints: Mapping[str, str], user: Skeleton, model: Skeleton) -> tuple[list[str], list[str]]:
@@ -72,7 +107,7 @@ def check_rig_map(joints: Mapping[str, str], user: Skeleton, model: Skeleton) ->
     seen: dict[str, str] = {}
     for m, u in joints.items():
         if u not in user.index_of:
-            problems.append(f"{m!r} -> {u!r}: the rig has no joint {u!r}")
+            problems.append(f"{m!r} -> {shown(u)}: the rig has no joint {shown(u)}")
         elif u in seen:
             problems.append(f"{seen[u]!r} and {m!r} both map to {u!r}")
         else:
@@ -114,7 +149,8 @@ def resolve_rig(user: Skeleton, model: Skeleton, rig: str | Mapping[str, str] | 
         the model's own if it does, else the one that knows most of the rig's joint names (ties: the
         order of ``PRESETS``); a preset name forces that preset; a mapping model joint -> user joint
         overrides or completes what ``"auto"`` finds (it may name only the joints the presets miss).
-    Raises ``RigMapError`` naming the model joints left unmapped, the closest preset and the map format.
+    Raises ``RigMapError`` naming the model joints left unmapped, the closest preset and the map format;
+    a map of more than ``MAX_RIG_MAP_ENTRIES`` entries is refused by its size alone.
     """
     overrides: dict[str, str] = {}
     override_missing: list[str] = []
@@ -127,6 +163,7 @@ def resolve_rig(user: Skeleton, model: Skeleton, rig: str | Mapping[str, str] | 
             raise RigMapError([], None, f"unknown rig preset {rig!r}; use one of {known} or a rig map")
         presets = [PRESETS[rig]]
     elif isinstance(rig, Mapping):
+        _check_size(rig)
         overrides, override_missing, override_problems = _overrides(rig, user, model)
         presets = list(PRESETS.values())
     else:
@@ -134,7 +171,8 @@ def resolve_rig(user: Skeleton, model: Skeleton, rig: str | Mapping[str, str] | 
     results = [(p, *_candidate(p, user, model, overrides)) for p in presets]
     if override_problems:
         best = max(results, key=lambda r: (len(r[1]), r[0].known(user)))
-        unmapped = [m for m in model.names if m not in best[1] or m in override_missing]
+        missing = set(override_missing)
+        unmapped = [m for m in model.names if m not in best[1] or m in missing]
         raise RigMapError(unmapped, best[0].name, "; ".join(override_problems))
     valid = [r for r in results if not r[2] and not r[3]]
     if valid:
@@ -149,7 +187,8 @@ def resolve_rig(user: Skeleton, model: Skeleton, rig: str | Mapping[str, str] | 
 def load_rig_map(path: str | Path) -> dict[str, str]:
     """A rig map file: a JSON object model joint -> user joint, e.g. ``{"Hips": "pelvis", ...}``.
 
-    Raises ``MotionFormatError`` naming the line (invalid JSON) or the field (a value not a joint name).
+    Raises ``MotionFormatError`` naming the line (invalid JSON), the field (a value not a joint name) or
+    ``$`` (not an object, or more than ``MAX_RIG_MAP_ENTRIES`` entries).
     """
     source = str(path)
     try:
@@ -166,11 +205,17 @@ def load_rig_map(path: str | Path) -> dict[str, str]:
             field="$",
             source=source,
         )
+    if len(doc) > MAX_RIG_MAP_ENTRIES:
+        raise MotionFormatError(
+            f"a rig map has at most {MAX_RIG_MAP_ENTRIES:,} entries (one per model joint), this one {len(doc):,}",
+            field="$",
+            source=source,
+        )
     for key, value in doc.items():
         if not isinstance(value, str) or not value:
             raise MotionFormatError(
-                f"must be the name of the user joint that stands for {key!r}, got {value!r}",
-                field=key,
+                f"must be the name of the user joint that stands for {shown(key)}, got {shown(value)}",
+                field=key if len(key) <= 64 else "$",
                 source=source,
             )
     return dict(doc)

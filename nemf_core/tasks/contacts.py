@@ -17,6 +17,7 @@ from nemf_core.features.representation import local_features
 from nemf_core.model.checkpoint import NeMFModel
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import resample
+from nemf_core.optimization.stopping import ShouldStop, stop_point
 from nemf_core.rotations import quat_to_matrix
 from nemf_core.tasks.rigs import Rig, motion_on_model
 
@@ -52,10 +53,14 @@ def contact_probabilities(model: NeMFModel, motion: Motion) -> np.ndarray:
     return p
 
 
-def predicted_contacts(model: NeMFModel, motion: Motion, rig: Rig = "auto") -> Contacts:
+def predicted_contacts(
+    model: NeMFModel, motion: Motion, rig: Rig = "auto", should_stop: ShouldStop | None = None
+) -> Contacts:
     """The GMP's contact probabilities for ``motion`` on its own rig (bound to the model through
-    ``rig``), named by the rig's joints that stand for the model's contact joints."""
+    ``rig``), named by the rig's joints that stand for the model's contact joints; ``should_stop`` is
+    checked after the retargeting (TaskStopped, ``optimization.stopping``)."""
     on_model, bound, _ = motion_on_model(model, motion, rig)
+    stop_point(should_stop, "contacts")
     sk = model.skeleton
     names = tuple(bound.user.names[bound.user_index[sk.index(n)]] for n in model.profile.contact_joints)
     return Contacts(names, contact_probabilities(model, on_model))

@@ -21,6 +21,7 @@ from nemf_core.motion.kinematics import positions_from_global_rotations
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import resampled_frames
 from nemf_core.optimization.engine import ProgressCallback
+from nemf_core.optimization.stopping import stop_point
 from nemf_core.rotations import geodesic_distance, quat_to_matrix, sixd_to_matrix
 
 
@@ -52,7 +53,9 @@ def fit_motion(
     callback: ProgressCallback | None = None,
     should_stop=None,
 ) -> Motion:
-    """Overfit a single-motion field to ``motion`` and render it over the same span at ``fps``."""
+    """Overfit a single-motion field to ``motion`` and render it over the same span at ``fps``.
+    ``should_stop`` is checked before every iteration and the rendering: TaskStopped once it says stop
+    (``optimization.stopping``)."""
     if motion.joint_translations is not None:
         raise TaskInputError("the motion animates bone lengths; the motion field needs rigid bones")
     if motion.num_frames < 2:
@@ -75,8 +78,7 @@ def fit_motion(
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(n_iter, 1), eta_min=config.lr * 0.01)
     t = clip_times(T, T)
     for it in range(n_iter):
-        if should_stop is not None and should_stop():
-            break
+        stop_point(should_stop, "optimization")
         out = net(t)
         G = sixd_to_matrix(out["rot6"])
         G = torch.cat([torch.eye(3).expand_as(G[:, :1]), G[:, 1:]], dim=1)
@@ -95,6 +97,7 @@ def fit_motion(
         sched.step()
         if callback is not None:
             callback(it + 1, n_iter, float(loss.detach()))
+    stop_point(should_stop, "rendering")
     out_fps = fps or m.fps
     with torch.no_grad():
         frames = resampled_frames(T, m.fps, out_fps)  # the input's span, no extrapolation

@@ -27,6 +27,7 @@ from nemf_core.motion.ops import face_forward_tensors, resampled_frames
 from nemf_core.motion.skeleton import unit_factor
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ClipProgressCallback, ProgressCallback, task_config
+from nemf_core.optimization.stopping import ShouldStop, checked, stepper, stop_if_cancelled, stop_point
 from nemf_core.rotations import matrix_to_quat, quat_to_matrix
 from nemf_core.tasks.common import encode, pad_to_clip
 from nemf_core.tasks.keyframe_rate import keyframes_at_rate
@@ -39,19 +40,33 @@ STARTS = ("auto", "encoder", "slerp")
 encoding of the SLERP/LERP fill) or ``auto`` (the encoder where the checkpoint has one)."""
 
 
-METHODS = ("nemf", "transition", "transition+nemf")
+METHODS = ("auto", "nemf", "transition", "transition+nemf")
 """How the frames between keys are made: ``nemf`` (the NeMF field's latents optimized against the keys,
 from the start ``start`` names), ``transition`` (the checkpoint's transition model alone: a correction of
 SLERP/LERP in pose space, ``model.transition``), ``transition+nemf`` (the transition model's result as the
-optimization's start: the prior's encoding of it, then optimized against the keys)."""
+optimization's start: the prior's encoding of it, then optimized against the keys), or ``auto`` (the
+default: :func:`auto_method`)."""
 
 
 def check_method(model: NeMFModel, method: str) -> None:
     """TaskInputError unless ``method`` is one of METHODS that this checkpoint can run."""
     if method not in METHODS:
         raise TaskInputError(f"method must be one of {list(METHODS)}, got {method!r}")
-    if method != "nemf" and getattr(model, "transition", None) is None:
+    if method not in ("auto", "nemf") and getattr(model, "transition", None) is None:
         raise TaskInputError(f"method={method!r}: this checkpoint has no transition model")
+
+
+def auto_method(model: NeMFModel, frames: int, fps: float) -> str:
+    """What ``method='auto'`` runs for keys of ``frames`` frames at ``fps``: the method the checkpoint's
+    ``inbetween`` metadata names (``method``, chosen with ``nemf bench inbetween``) where the checkpoint
+    has a transition model and the keys are at the model's rate and at most a clip long (where the
+    transition methods run), else ``nemf`` (any rate and length)."""
+    chosen = model.metadata.get("inbetween", {}).get("method", "nemf")
+    if chosen == "auto" or chosen not in METHODS or getattr(model, "transition", None) is None:
+        return "nemf"
+    if chosen != "nemf" and (fps != model.fps or frames > model.clip_length):
+        return "nemf"
+    return chosen
 
 
 INBETWEEN_SETTINGS = {"iterations": "iterations", "lr": "lr", "contact": "lambda_contact"}
@@ -141,6 +156,8 @@ def inbetween_tensors(
     if T > model.clip_length:
         raise TaskInputError(f"length {T} is more than the model's clip of {model.clip_length} frames")
     check_method(model, method)
+    if method == "auto":
+        method = auto_method(model, T, model.fps if rendering is None else rendering.fps)
     keys = [_own(x) for x in (quats, root, rotation_mask, root_mask)]
     if method == "transition":
         if rendering is not None:
@@ -148,27 +165,30 @@ def inbetween_tensors(
         from nemf_core.model.transition import transition_fill
 
         outs = []
-        for clip in zip(*keys):
-            q, p, _ = transition_fill(model, *clip)
-            outs.append((lock_feet(model, q, p, clip[2]) if foot_lock else q, p))
+        for clip in checked(zip(*keys), should_stop, "the transition model"):
+            q, p, contacts = transition_fill(model, *clip)
+            outs.append((lock_feet(model, q, p, clip[2], contacts=contacts) if foot_lock else q, p))
         return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
     if method == "transition+nemf":
         from nemf_core.model.transition import transition_fill
 
         if fill is not None:
             raise TaskInputError("method='transition+nemf' makes its own fill")
-        fills = [transition_fill(model, *clip)[:2] for clip in zip(*keys)]
+        clips = checked(zip(*keys), should_stop, "the transition model")
+        fills = [transition_fill(model, *clip)[:2] for clip in clips]
         start = "slerp"  # the prior's encoding of the fill: here the transition model's result
     else:
         fills = [None] * B if fill is None else list(zip(*(x.split(1) for x in fill)))
-    starts = [_prepare_clip(model, *clip, start, fills[b]) for b, clip in enumerate(zip(*keys))]
+    clips = checked(enumerate(zip(*keys)), should_stop, "encoding the keys")
+    starts = [_prepare_clip(model, *clip, start, fills[b]) for b, clip in clips]
     local_R, canon_p, z_l, z_g = (torch.cat(part) for part in zip(*(s[:4] for s in starts)))
     if config.iterations > 0:
         targets = Targets(local_R, canon_p, rotation_mask.float(), root_mask.float())
         res = optimize_latents(model, targets, z_l, z_g, config, callback, should_stop, clip_callback)
+        stop_if_cancelled(res.cancelled)
         z_l, z_g = res.z_local, res.z_global
     outs = []
-    for b, clip in enumerate(zip(*keys)):
+    for b, clip in checked(enumerate(zip(*keys)), should_stop, "rendering"):
         own_render = None if rendering is None else _rendering_clip(rendering, b)
         frame = starts[b][4]
         outs.append(
@@ -182,6 +202,7 @@ def inbetween_tensors(
                 T,
                 foot_lock,
                 own_render,
+                should_stop,
             )
         )
     return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
@@ -245,16 +266,18 @@ def _finish_clip(
     T: int,
     foot_lock: bool,
     rendering: Rendering | None,
+    should_stop: ShouldStop | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """One clip's (batch of one) end of :func:`inbetween_tensors`: decode its optimized latents, turn
     them back to the caller's frame (``frame``: (R, shift) from :func:`_prepare_clip`), restore its keys
-    and lock its feet."""
+    and lock its feet; ``should_stop`` is checked between these steps (``optimization.stopping``)."""
     R, shift = frame
     dtype = quats.dtype
     fps = rendering.fps if rendering is not None else model.fps
     n = rendering.num_frames if rendering is not None else T
     with torch.no_grad():
         out_R, out_p = decode_tensors(model, z_l, z_g, fps=fps, start=canon_p[:, 0], frames=T)
+    stop_point(should_stop, "rendering")
     out_R, out_p = out_R[:, :n], out_p[:, :n]
     if out_R.shape[1] < n:
         raise TaskInputError(f"{n} frames at {fps:g} fps run past the {T} frames at the model's rate")
@@ -266,19 +289,28 @@ def _finish_clip(
     if rendering is not None:
         quats, root = rendering.quats, rendering.root
         rotation_mask, root_mask = rendering.rotation_mask, rendering.root_mask
-    out_q = restore_quats(matrix_to_quat(out_R), quats, rotation_mask)
+    out_q = matrix_to_quat(out_R)
+    stop_point(should_stop, "restoring keys")
+    out_q = restore_quats(out_q, quats, rotation_mask)
     out_p = restore_points(out_p, root, root_mask)
     if foot_lock:
+        stop_point(should_stop, "foot lock")
         out_q = lock_feet(model, out_q, out_p, rotation_mask, fps)
     return out_q, out_p
 
 
 def lock_feet(
-    model: NeMFModel, quats: torch.Tensor, root: torch.Tensor, keep: torch.Tensor, fps: float | None = None
+    model: NeMFModel,
+    quats: torch.Tensor,
+    root: torch.Tensor,
+    keep: torch.Tensor,
+    fps: float | None = None,
+    contacts: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """``tasks.foot_lock`` of B clips (quats (B, T, J, 4), root (B, T, 3) metres, at ``fps``, default the
-    model's rate) where the model's GMP, run on each finished clip, predicts contact; ``keep`` (B, T, J)
-    marks the given rotations, which come back unchanged. Returns the locked quats.
+    model's rate) where the model's GMP, run on each finished clip, predicts contact, or where
+    ``contacts`` (B, T, C) probabilities of the profile's contact joints (the transition model's) say so;
+    ``keep`` (B, T, J) marks the given rotations, which come back unchanged. Returns the locked quats.
 
     The GMP is a convolution trained at the model's rate: at another rate it reads each clip resampled
     to the model's rate, and its contact probabilities are interpolated back (the fades scale too)."""
@@ -290,9 +322,9 @@ def lock_feet(
     out = []
     for b in range(quats.shape[0]):
         motion = Motion(sk, quats[b].numpy(), root[b].numpy(), fps)
-        contacts = contact_probabilities(model, motion)
+        on = contact_probabilities(model, motion) if contacts is None else contacts[b].double().numpy()
         blend = max(1, round(4 * fps / model.fps))
-        locked = foot_lock(motion, model.profile, contacts=contacts, keep=keep[b].numpy(), blend_frames=blend)
+        locked = foot_lock(motion, model.profile, contacts=on, keep=keep[b].numpy(), blend_frames=blend)
         out.append(torch.from_numpy(locked.rotations).to(quats.dtype))
     return torch.stack(out)
 
@@ -370,7 +402,7 @@ def inbetween_long_tensors(
         blend_windows(
             [Motion(sk, out_q[b, k].numpy(), out_p[b, k].numpy(), fps) for k in range(K)], out_starts, total
         )
-        for b in range(B)
+        for b in checked(range(B), should_stop, "blending windows")
     ]
     q = torch.stack([torch.from_numpy(m.rotations) for m in blended]).to(quats.dtype)
     p = torch.stack([torch.from_numpy(m.root_positions) for m in blended]).to(root.dtype)
@@ -378,12 +410,13 @@ def inbetween_long_tensors(
         quats, root = rendering.quats, rendering.root
         rotation_mask, root_mask = rendering.rotation_mask, rendering.root_mask
     done = []
-    for b in range(B):  # each clip's keys restored (and feet locked) on its own, as alone
+    for b in checked(range(B), should_stop, "restoring keys"):  # each clip's own, as alone
         keys = [x[b : b + 1].clone() for x in (quats, root, rotation_mask, root_mask)]
         qb, pb = (
             restore_quats(q[b : b + 1].clone(), keys[0], keys[2]),
             restore_points(p[b : b + 1].clone(), keys[1], keys[3]),
         )
+        stop_point(should_stop, "foot lock")
         done.append(((lock_feet(model, qb, pb, keys[2], fps) if foot_lock else qb), pb))
     return torch.cat([d[0] for d in done]), torch.cat([d[1] for d in done])
 
@@ -423,7 +456,7 @@ def inbetween(
     foot_lock: bool = False,
     contact_weight: float | None = None,
     rig: Rig = "auto",
-    method: str = "nemf",
+    method: str = "auto",
 ) -> Motion:
     """The full motion of ``keyframes.length`` frames through the keyframes, in the keyframes' units,
     after ``iterations`` TTO steps (None: ``config.iterations``, else the model's
@@ -434,7 +467,10 @@ def inbetween(
     (``tasks.keyframe_rate``); keyframes on another rig come back on it (``rig``, :func:`inbetween_batch`).
     ``method`` (METHODS): the NeMF optimization, the transition model alone, or the transition model
     refined by the NeMF optimization (those two need a checkpoint with a transition model, and run on
-    keyframes at the model's rate of at most its clip length)."""
+    keyframes at the model's rate of at most its clip length), or ``auto`` (:func:`auto_method`: the
+    checkpoint's chosen method where it can run, else the NeMF optimization). ``should_stop`` is checked between the
+    steps of every stage (encoding the keys, each iteration, rendering each window, blending, restoring
+    keys, retargeting); once it says stop, TaskStopped is raised (``optimization.stopping``)."""
     return inbetween_batch(
         model,
         [keyframes],
@@ -462,7 +498,7 @@ def inbetween_batch(
     foot_lock: bool = False,
     contact_weight: float | None = None,
     rig: Rig = "auto",
-    method: str = "nemf",
+    method: str = "auto",
 ) -> list[Motion]:
     """:func:`inbetween` of several keyframe sets of one length in one batched optimization (the
     throughput of B windows together is well above B windows one after another). Each result is, bit for
@@ -502,9 +538,10 @@ def inbetween_batch(
         contact_weight,
         method,
     )
+    step = stepper(should_stop, "retargeting")  # between the joints of the user rig
     return [
-        out if b is None else b.restore_keys(b.from_model(out), kf).to_units(kf.units)
-        for out, kf, b in zip(results, keyframe_sets, bindings)
+        out if b is None else b.restore_keys(b.from_model(out, step=step), kf, step=step).to_units(kf.units)
+        for out, kf, b in checked(zip(results, keyframe_sets, bindings), should_stop, "retargeting")
     ]
 
 
@@ -519,7 +556,7 @@ def _inbetween_on_model(
     start: str,
     foot_lock: bool,
     contact_weight: float | None,
-    method: str = "nemf",
+    method: str = "auto",
 ) -> list[Motion]:
     """:func:`inbetween_batch` of sets on the model's skeleton, of one length and rate."""
     for kf in keyframe_sets:
@@ -535,6 +572,8 @@ def _inbetween_on_model(
         rendering = Rendering(fps, *given)
         given = _dense_keys([keyframes_at_rate(kf, model.fps) for kf in keyframe_sets])
     long = given[0].shape[1] > model.clip_length  # in overlapping windows
+    if method == "auto":
+        method = auto_method(model, given[0].shape[1], fps)
     if method != "nemf" and (long or rendering is not None):
         raise TaskInputError(
             f"method={method!r} takes keyframes at the model's {model.fps:g} fps of at most "

@@ -15,6 +15,7 @@ from nemf_core.motion.motion import Motion
 from nemf_core.motion.ops import resample, resampled_frames
 from nemf_core.optimization import Targets, TTOConfig, optimize_latents
 from nemf_core.optimization.engine import ProgressCallback, task_config
+from nemf_core.optimization.stopping import checked, stepper, stop_if_cancelled, stop_point
 from nemf_core.rotations import quat_slerp
 from nemf_core.tasks.common import (
     Canonical,
@@ -55,7 +56,8 @@ def fit_latents(
     should_stop=None,
 ) -> FittedLatents:
     """Encode a motion (up to the clip length) and refine its latents by TTO on all of its frames:
-    ``iterations`` steps, or ``config.iterations`` (default ``FIT_TTO``; see ``engine.task_config``)."""
+    ``iterations`` steps, or ``config.iterations`` (default ``FIT_TTO``; see ``engine.task_config``).
+    TaskStopped once ``should_stop()`` says stop (``optimization.stopping``)."""
     cfg = task_config(config, iterations, FIT_TTO)
     c = canonicalize(model, motion)
     T, L = c.motion.num_frames, model.clip_length
@@ -67,6 +69,7 @@ def fit_latents(
         targets.joint_mask[:, T:] = 0
         targets.root_mask[:, T:] = 0
         res = optimize_latents(model, targets, z_l, z_g, cfg, callback, should_stop)
+        stop_if_cancelled(res.cancelled)
         z_l, z_g = res.z_local, res.z_global
     return FittedLatents(z_l, z_g, c, root[:, 0], T)
 
@@ -132,24 +135,25 @@ def reconstruct_windows(
     """Reconstruction of a motion longer than the model's clip: clips of the model's length every ``hop``
     frames (default half a clip) at the model's rate, each canonicalized on its own, encoded and refined
     in one batched optimization (each window as it is refined alone), decoded at ``fps`` and blended
-    across their overlaps."""
+    across their overlaps. ``should_stop`` is checked between windows (TaskStopped)."""
     cfg = task_config(config, iterations, FIT_TTO)
     L = model.clip_length
     m = resample(model_motion(model, motion), model.fps)
     T = m.num_frames
     starts = window_starts(T, L, hop or L // 2)
-    canon = [canonicalize(model, m.frames(s, s + L)) for s in starts]
+    canon = [canonicalize(model, m.frames(s, s + L)) for s in checked(starts, should_stop, "encoding")]
     tensors = [motion_tensors(c.motion) for c in canon]
     local_R = torch.cat([t[0] for t in tensors])
     root = torch.cat([t[1] for t in tensors])
     z_l, z_g = encode(model, local_R, root)
     if cfg.iterations > 0:
         res = optimize_latents(model, Targets.full(local_R, root), z_l, z_g, cfg, callback, should_stop)
+        stop_if_cancelled(res.cancelled)
         z_l, z_g = res.z_local, res.z_global
     out_fps = fps or model.fps
     r = out_fps / model.fps
     pieces = []
-    for k, c in enumerate(canon):
+    for k, c in checked(enumerate(canon), should_stop, "rendering"):
         frame = FittedLatents(z_l[k : k + 1], z_g[k : k + 1], c, root[k : k + 1, 0], L)
         pieces.append(render(model, frame.z_local, frame.z_global, frame, out_fps).to_units("m"))
     total = resampled_frames(T, model.fps, out_fps)
@@ -175,16 +179,22 @@ def reconstruct(
     (``tasks.rigs``), in any units, up axis, frame rate and length (longer than the model's clip:
     :func:`reconstruct_windows`). The result covers the same time span, rendered from the motion
     field at ``fps`` (default: the motion's own rate), on the motion's rig in its units; joints the
-    model does not drive keep the motion's own animation.
+    model does not drive keep the motion's own animation. ``should_stop`` is checked through every
+    stage (each iteration, rendering, resampling, retargeting): TaskStopped once it says stop.
     """
     on_model, bound, motion = motion_on_model(model, motion, rig)
+    stop_point(should_stop, "retargeting")
     out_fps = fps or motion.fps
     if resampled_frames(on_model.num_frames, on_model.fps, model.fps) > model.clip_length:
         out = reconstruct_windows(model, on_model, iterations, out_fps, config, callback, should_stop)
     else:
         fit = fit_latents(model, on_model, iterations, config, callback, should_stop)
+        stop_point(should_stop, "rendering")
         out = render(model, fit.z_local, fit.z_global, fit, out_fps)
-    return bound.from_model(out, source=input_at(motion, out_fps, out.num_frames))
+    stop_point(should_stop, "resampling")
+    source = input_at(motion, out_fps, out.num_frames)
+    stop_point(should_stop, "retargeting")
+    return bound.from_model(out, source=source, step=stepper(should_stop, "retargeting"))
 
 
 def input_at(motion: Motion, fps: float, frames: int) -> Motion:

@@ -159,8 +159,8 @@ class _Step:
 
 def training_optimizer(module: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Adam:
     """Adam on the module's parameters with the config's learning rate and weight decay, as one fused
-    kernel per step (the default on a CPU loops over the parameters, several operations each; README
-    "Speed against the released code" gives ``nemf bench train-speed``'s figures before and after)."""
+    kernel per step (the default on a CPU loops over the parameters, several operations each;
+    docs/results/speed.md#training gives ``nemf bench train-speed``'s figures before and after)."""
     return torch.optim.Adam(module.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
 
 

@@ -17,6 +17,14 @@ server fails no running job (others' workers may hold them): the workers heartbe
 without a heartbeat for ``NEMF_WORKER_LOST_AFTER_S`` is failed ("worker lost"), by the same rule
 (``service.jobs.queue_procrastinate``).
 
+Reads take what they need. ``summary`` and ``recent`` (the status, list, cancel and event routes) read a
+job's status, times, progress and error without its spec or result; ``spec`` reads the spec alone;
+``open_result`` reads the result's stored JSON text in pieces, undecoded (the result download sends it as it
+is). The SQLite store keeps results in a table of their own (``job_results``), so that a job's row stays
+small whatever its result: SQLite reads a row's columns in order, and a column behind a 50 MB value costs a
+walk through its pages. Downloads built from a result (``service.jobs.exports``: binary glTF, BVH) are kept
+beside it (``export``, ``put_export``), each built once, and purged with it.
+
 Storage failures (a read-only file, a full disk, a corrupt or locked database) raise
 ``StoreUnavailableError`` from every method, which the service answers with 503. ``check_writable``
 writes one tiny row, the readiness probe's test that the store takes writes at all.
@@ -59,8 +67,38 @@ CREATE TABLE IF NOT EXISTS jobs (
     worker_pid INTEGER
 );
 CREATE INDEX IF NOT EXISTS jobs_status ON jobs (status, created_at);
+CREATE INDEX IF NOT EXISTS jobs_created ON jobs (created_at);
 CREATE TABLE IF NOT EXISTS probe (id INTEGER PRIMARY KEY CHECK (id = 1), at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS job_results (
+    job_id TEXT PRIMARY KEY,
+    motions INTEGER,
+    result TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS job_exports (
+    job_id TEXT NOT NULL,
+    name TEXT NOT NULL,
+    data BLOB NOT NULL,
+    created_at REAL NOT NULL,
+    PRIMARY KEY (job_id, name)
+);
 """
+"""``jobs.result`` stays for databases written before ``job_results`` (moved there when a store opens:
+``_move_legacy_results``); it is NULL in every row after that. ``job_results.motions``: how many motion
+documents the result holds (``motion_count``), before the text so that it reads without touching it."""
+
+_JOB_COLUMNS = (
+    "j.id, j.kind, j.spec, j.status, j.created_at, j.started_at, j.finished_at, j.iteration, j.total,"
+    " j.loss, r.result, j.error, j.cancel_requested, j.worker_pid"
+)
+_SUMMARY_COLUMNS = (
+    "j.id, j.kind, j.status, j.created_at, j.started_at, j.finished_at, j.iteration, j.total, j.loss,"
+    " j.error, j.cancel_requested, r.motions"
+)
+_WITH_RESULT = "FROM jobs j LEFT JOIN job_results r ON r.job_id = j.id"
+JOB_SQL = f"SELECT {_JOB_COLUMNS} {_WITH_RESULT}"
+"""A whole job (``Job.from_row``), its result included: add ``WHERE j.id = ?``."""
+SUMMARY_SQL = f"SELECT {_SUMMARY_COLUMNS} {_WITH_RESULT}"
+"""A job without its spec or result (``JobSummary.from_row``): add a ``WHERE`` on ``j``."""
 DEFAULT_STORE_RETRY_S = 30.0
 """How long a worker retries writing a job's outcome while the store takes no write (``NEMF_STORE_RETRY_S``)
 before it fails the job and moves on: longer than a brief fault (a full disk being cleaned, a database
@@ -106,14 +144,99 @@ class Job:
     def from_row(cls, row) -> Job:
         """From a row read by column name (a ``sqlite3.Row``, a psycopg ``dict_row``)."""
 
-        def decoded(text):
-            return None if text is None else json.loads(text)
-
         return cls(
             row["id"], row["kind"], json.loads(row["spec"]), row["status"], row["created_at"], row["started_at"],
-            row["finished_at"], row["iteration"], row["total"], row["loss"], decoded(row["result"]),
-            decoded(row["error"]), bool(row["cancel_requested"]), row["worker_pid"],
+            row["finished_at"], row["iteration"], row["total"], row["loss"], _decoded(row["result"]),
+            _decoded(row["error"]), bool(row["cancel_requested"]), row["worker_pid"],
         )  # fmt: skip
+
+
+def _decoded(text: str | bytes | None):
+    """JSON text (or None) decoded."""
+    return None if text is None else json.loads(text)
+
+
+@dataclass(frozen=True)
+class JobSummary:
+    """A job without its spec and result: what the status, list, cancel and event routes show (the fields
+    ``schemas.JobOut.of`` reads, as ``Job`` has them). ``error`` is decoded JSON (or None); ``motions`` is
+    how many motion documents the result holds (None: no result yet, or one stored before the count was)."""
+
+    id: str
+    kind: str
+    status: str
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    iteration: int | None
+    total: int | None
+    loss: float | None
+    error: dict | None
+    cancel_requested: bool
+    motions: int | None
+
+    @classmethod
+    def from_row(cls, row) -> JobSummary:
+        """From a row read by column name holding the summary's columns (and perhaps others)."""
+        return cls(
+            row["id"], row["kind"], row["status"], row["created_at"], row["started_at"], row["finished_at"],
+            row["iteration"], row["total"], row["loss"], _decoded(row["error"]), bool(row["cancel_requested"]),
+            row["motions"],
+        )  # fmt: skip
+
+
+def motion_count(result: dict) -> int:
+    """How many motion documents ``result`` holds: ``{"motions": [doc, ...]}`` as many as listed,
+    ``{"motion": doc}`` one, anything else none."""
+    if isinstance(result.get("motions"), list):
+        return len(result["motions"])
+    return 1 if "motion" in result else 0
+
+
+class StoredResult:
+    """A job's result as the store holds it: ``size`` bytes of JSON text (UTF-8), read in pieces with
+    ``read(n)`` (``b""`` at the end), never decoded; close it (or use it in a ``with``) when done. This one
+    holds the text in memory; the SQLite store's reads it from the file as it goes."""
+
+    def __init__(self, data: bytes):
+        self.size = len(data)
+        self._data = memoryview(data)
+        self._at = 0
+
+    def read(self, n: int) -> bytes:
+        """Up to ``n`` (> 0) more bytes of the text; ``b""`` once all were read."""
+        piece = bytes(self._data[self._at : self._at + n])
+        self._at += len(piece)
+        return piece
+
+    def close(self) -> None:
+        self._data = memoryview(b"")
+
+    def __enter__(self) -> StoredResult:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class _BlobResult(StoredResult):
+    """A result read from the SQLite file through an incremental blob handle, on a connection of its own
+    (any thread may read it: the response's pieces are read in the request thread pool)."""
+
+    def __init__(self, db: sqlite3.Connection, blob: sqlite3.Blob):
+        self.size, self._db, self._blob = len(blob), db, blob
+
+    def read(self, n: int) -> bytes:
+        try:
+            return self._blob.read(n)
+        except sqlite3.Error as exc:
+            raise StoreUnavailableError(f"job database error while reading a result: {exc}") from exc
+
+    def close(self) -> None:
+        try:
+            self._blob.close()
+        finally:
+            self._db.close()
 
 
 class JobTimes(NamedTuple):
@@ -168,7 +291,7 @@ class BaseJobStore(ABC):
     ) -> None: ...
 
     @abstractmethod
-    def request_cancel(self, job_id: str) -> Job | None: ...
+    def request_cancel(self, job_id: str) -> JobSummary | None: ...
 
     @abstractmethod
     def cancel_requested(self, job_id: str) -> bool: ...
@@ -177,7 +300,22 @@ class BaseJobStore(ABC):
     def get(self, job_id: str) -> Job | None: ...
 
     @abstractmethod
-    def recent(self, limit: int = 50) -> list[Job]: ...
+    def summary(self, job_id: str) -> JobSummary | None: ...
+
+    @abstractmethod
+    def spec(self, job_id: str) -> dict | None: ...
+
+    @abstractmethod
+    def open_result(self, job_id: str) -> StoredResult | None: ...
+
+    @abstractmethod
+    def export(self, job_id: str, name: str) -> bytes | None: ...
+
+    @abstractmethod
+    def put_export(self, job_id: str, name: str, data: bytes) -> None: ...
+
+    @abstractmethod
+    def recent(self, limit: int = 50) -> list[JobSummary]: ...
 
     @abstractmethod
     def count(self, status: JobStatus | str) -> int: ...
@@ -212,15 +350,43 @@ class JobStore(BaseJobStore):
         with self._connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
             db.executescript(SCHEMA)
+        self._move_legacy_results()
+
+    def _move_legacy_results(self) -> None:
+        """Move results stored in ``jobs.result`` (before ``job_results`` existed) to ``job_results``, with
+        their motion counts (NULL for a text SQLite does not take for JSON). A no-op, without a write lock,
+        once none is left."""
+        with self._connect() as db:
+            if db.execute("SELECT 1 FROM jobs WHERE result IS NOT NULL LIMIT 1").fetchone() is None:
+                return
+        count = (
+            "CASE WHEN NOT json_valid(result) THEN NULL"
+            " WHEN json_type(result, '$.motions') = 'array' THEN json_array_length(result, '$.motions')"
+            " WHEN json_type(result, '$.motion') IS NOT NULL THEN 1 ELSE 0 END"
+        )
+        with self._transaction() as db:
+            db.execute(
+                f"INSERT OR IGNORE INTO job_results (job_id, motions, result)"
+                f" SELECT id, {count}, result FROM jobs WHERE result IS NOT NULL"
+            )
+            db.execute("UPDATE jobs SET result = NULL WHERE result IS NOT NULL")
+
+    def _open(self, check_same_thread: bool = True) -> sqlite3.Connection:
+        """A new connection (autocommit, rows by column name); StoreUnavailableError if the file cannot be
+        opened."""
+        try:
+            db = sqlite3.connect(
+                self.path, timeout=30.0, isolation_level=None, check_same_thread=check_same_thread
+            )
+        except sqlite3.Error as exc:
+            raise StoreUnavailableError(f"cannot open the job database: {exc}") from exc
+        db.row_factory = sqlite3.Row
+        return db
 
     @contextmanager
     def _connect(self):
         """A connection, closed afterwards; SQLite's storage errors become StoreUnavailableError."""
-        try:
-            db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
-        except sqlite3.Error as exc:
-            raise StoreUnavailableError(f"cannot open the job database: {exc}") from exc
-        db.row_factory = sqlite3.Row
+        db = self._open()
         try:
             yield db
         except (sqlite3.OperationalError, sqlite3.InternalError) as exc:
@@ -258,14 +424,14 @@ class JobStore(BaseJobStore):
         with self._transaction() as db:
             if idempotency_key is not None:
                 row = db.execute(
-                    "SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)
+                    "SELECT id, body_hash FROM jobs WHERE idempotency_key = ?", (idempotency_key,)
                 ).fetchone()
                 if row is not None:
                     if row["body_hash"] != body_hash:
                         raise IdempotencyConflictError(
                             f"Idempotency-Key {idempotency_key!r} was used with another request"
                         )
-                    return Job.from_row(row), False
+                    return self._job(db, row["id"]), False
             (queued,) = db.execute("SELECT COUNT(*) FROM jobs WHERE status = ?", (QUEUED,)).fetchone()
             if queued >= queue_limit:
                 raise QueueFullError(queue_limit)
@@ -275,7 +441,7 @@ class JobStore(BaseJobStore):
                 " VALUES (?, ?, ?, ?, ?, ?, ?)",
                 (job_id, kind, json.dumps(spec), QUEUED, idempotency_key, body_hash, time.time()),
             )
-            return Job.from_row(db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()), True
+            return self._job(db, job_id), True
 
     def claim(self, worker_pid: int) -> Job | None:
         """Atomically take the oldest queued job (now ``running``, held by ``worker_pid``), or None."""
@@ -289,7 +455,7 @@ class JobStore(BaseJobStore):
                 "UPDATE jobs SET status = ?, started_at = ?, worker_pid = ? WHERE id = ?",
                 (RUNNING, time.time(), worker_pid, row["id"]),
             )
-            return Job.from_row(db.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],)).fetchone())
+            return self._job(db, row["id"])
 
     def claim_like(
         self, worker_pid: int, job: Job, limit: int, key: Callable[[dict], object], scan: int = 256
@@ -311,7 +477,18 @@ class JobStore(BaseJobStore):
                     "UPDATE jobs SET status = ?, started_at = ?, worker_pid = ? WHERE id = ?",
                     (RUNNING, now, worker_pid, job_id),
                 )
-            return [Job.from_row(db.execute("SELECT * FROM jobs WHERE id = ?", (i,)).fetchone()) for i in ids]
+            return [self._job(db, i) for i in ids]
+
+    @staticmethod
+    def _job(db: sqlite3.Connection, job_id: str) -> Job | None:
+        """Job ``job_id``, its spec and result decoded, read on ``db``; None if unknown."""
+        row = db.execute(f"{JOB_SQL} WHERE j.id = ?", (job_id,)).fetchone()
+        return None if row is None else Job.from_row(row)
+
+    @staticmethod
+    def _summary(db: sqlite3.Connection, job_id: str) -> JobSummary | None:
+        row = db.execute(f"{SUMMARY_SQL} WHERE j.id = ?", (job_id,)).fetchone()
+        return None if row is None else JobSummary.from_row(row)
 
     def update_progress(self, job_id: str, iteration: int, total: int, loss: float) -> None:
         with self._connect() as db:
@@ -323,27 +500,33 @@ class JobStore(BaseJobStore):
     def _finish(
         self, job_id: str, status: JobStatus, result: dict | None = None, error: dict | None = None
     ) -> None:
-        """Record a final status; raises ValueError for a result holding NaN or Infinity (not JSON)."""
+        """Record a final status (a result in ``job_results``, with its motion count); raises ValueError for a
+        result holding NaN or Infinity (not JSON)."""
         result_text = None if result is None else json.dumps(result, allow_nan=False)
         error_text = None if error is None else json.dumps(error)
-        with self._connect() as db:
-            db.execute(
-                "UPDATE jobs SET status = ?, result = ?, error = ?, finished_at = ?"
+        with self._transaction() as db:
+            finished = db.execute(
+                "UPDATE jobs SET status = ?, error = ?, finished_at = ?"
                 f" WHERE id = ? AND status IN {sql_list(UNFINISHED)}",
-                (status.value, result_text, error_text, time.time(), job_id),
-            )
+                (status.value, error_text, time.time(), job_id),
+            ).rowcount
+            if finished and result_text is not None:
+                db.execute(
+                    "INSERT OR REPLACE INTO job_results (job_id, motions, result) VALUES (?, ?, ?)",
+                    (job_id, motion_count(result), result_text),
+                )
 
-    def request_cancel(self, job_id: str) -> Job | None:
+    def request_cancel(self, job_id: str) -> JobSummary | None:
         """Cancel a job: a queued one becomes ``cancelled`` at once, a running one gets the flag its
-        worker polls. Finished jobs are left as they are. None if the id is unknown."""
+        worker polls. Finished jobs are left as they are. Returns the job as it is then (without its spec
+        or result), None if the id is unknown."""
         with self._transaction() as db:
             db.execute(
                 "UPDATE jobs SET status = ?, finished_at = ? WHERE id = ? AND status = ?",
                 (JobStatus.CANCELLED.value, time.time(), job_id, QUEUED),
             )
             db.execute("UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = ?", (job_id, RUNNING))
-            row = db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return None if row is None else Job.from_row(row)
+            return self._summary(db, job_id)
 
     def cancel_requested(self, job_id: str) -> bool:
         with self._connect() as db:
@@ -351,17 +534,62 @@ class JobStore(BaseJobStore):
         return bool(row and row[0])
 
     def get(self, job_id: str) -> Job | None:
+        """The whole job, its spec and result decoded (a worker's read: the routes read ``summary``,
+        ``spec`` or ``open_result``); None if unknown."""
         with self._connect() as db:
-            row = db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return None if row is None else Job.from_row(row)
+            return self._job(db, job_id)
 
-    def recent(self, limit: int = 50) -> list[Job]:
-        """The newest jobs first (results included)."""
+    def summary(self, job_id: str) -> JobSummary | None:
+        """The job without its spec or result (neither is read); None if unknown."""
+        with self._connect() as db:
+            return self._summary(db, job_id)
+
+    def spec(self, job_id: str) -> dict | None:
+        """The job's spec alone, decoded; None if unknown."""
+        with self._connect() as db:
+            row = db.execute("SELECT spec FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return None if row is None else json.loads(row["spec"])
+
+    def open_result(self, job_id: str) -> StoredResult | None:
+        """The job's result as stored (JSON text, read from the file piece by piece on a connection of its
+        own until closed); None if the job has none (unknown, unfinished, failed or purged)."""
+        db = self._open(check_same_thread=False)
+        try:
+            row = db.execute("SELECT rowid FROM job_results WHERE job_id = ?", (job_id,)).fetchone()
+            if row is None:
+                db.close()
+                return None
+            return _BlobResult(db, db.blobopen("job_results", "result", row[0], readonly=True))
+        except sqlite3.Error as exc:
+            db.close()
+            raise StoreUnavailableError(f"job database error: {exc}") from exc
+
+    def export(self, job_id: str, name: str) -> bytes | None:
+        """The download ``name`` (``service.jobs.exports.export_name``) built from the job's result, or None
+        if it was not built yet."""
+        with self._connect() as db:
+            row = db.execute(
+                "SELECT data FROM job_exports WHERE job_id = ? AND name = ?", (job_id, name)
+            ).fetchone()
+        return None if row is None else bytes(row["data"])
+
+    def put_export(self, job_id: str, name: str, data: bytes) -> None:
+        """Keep download ``name`` of a succeeded job (replacing one of that name); nothing for a job that is
+        gone (purged meanwhile) or has no result."""
+        with self._connect() as db:
+            db.execute(
+                "INSERT OR REPLACE INTO job_exports (job_id, name, data, created_at)"
+                " SELECT ?, ?, ?, ? WHERE EXISTS (SELECT 1 FROM job_results WHERE job_id = ?)",
+                (job_id, name, data, time.time(), job_id),
+            )
+
+    def recent(self, limit: int = 50) -> list[JobSummary]:
+        """The newest jobs first, without their specs or results."""
         with self._connect() as db:
             rows = db.execute(
-                "SELECT * FROM jobs ORDER BY created_at DESC, rowid DESC LIMIT ?", (limit,)
+                f"{SUMMARY_SQL} ORDER BY j.created_at DESC, j.rowid DESC LIMIT ?", (limit,)
             ).fetchall()
-        return [Job.from_row(r) for r in rows]
+        return [JobSummary.from_row(r) for r in rows]
 
     def count(self, status: JobStatus | str) -> int:
         """How many jobs have ``status`` (``queued``: the queue depth)."""
@@ -416,10 +644,11 @@ class JobStore(BaseJobStore):
             db.execute("INSERT OR REPLACE INTO probe (id, at) VALUES (1, ?)", (time.time(),))
 
     def purge_finished(self, older_than_s: float) -> int:
-        """Delete finished jobs (with their results) that finished more than ``older_than_s`` ago."""
-        with self._connect() as db:
-            cur = db.execute(
-                f"DELETE FROM jobs WHERE status IN {sql_list(FINAL)} AND finished_at < ?",
-                (time.time() - older_than_s,),
-            )
-            return cur.rowcount
+        """Delete finished jobs (with their results and downloads) that finished more than ``older_than_s``
+        ago; returns how many jobs."""
+        old = f"SELECT id FROM jobs WHERE status IN {sql_list(FINAL)} AND finished_at < ?"
+        cutoff = (time.time() - older_than_s,)
+        with self._transaction() as db:
+            db.execute(f"DELETE FROM job_results WHERE job_id IN ({old})", cutoff)
+            db.execute(f"DELETE FROM job_exports WHERE job_id IN ({old})", cutoff)
+            return db.execute(f"DELETE FROM jobs WHERE id IN ({old})", cutoff).rowcount

@@ -23,6 +23,11 @@ idle for over ``PING_AFTER_S`` is checked with a round trip, and a storage error
 holds at most 2 idle connections; ``pool_size=0`` opens one per call. ``connect_timeout`` is 10 s unless
 the URL says otherwise.
 
+Status reads select the summary's columns only (``SUMMARY_COLUMNS``): PostgreSQL keeps a large spec or result
+out of the row (TOAST), so a read that does not name them never fetches them. ``result_motions`` (migration
+4) counts a result's motion documents; downloads built from a result are kept in ``job_exports``, deleted
+with their job (``ON DELETE CASCADE``).
+
 Storage failures (server down or unreachable, read-only, disk full, out of connections, a serialization
 failure) raise ``StoreUnavailableError``; errors that are bugs (a constraint, bad SQL) propagate as they
 are. NaN losses are stored as NULL, as SQLite stores them.
@@ -54,10 +59,13 @@ from service.jobs.store import (
     BaseJobStore,
     IdempotencyConflictError,
     Job,
+    JobSummary,
     JobTimes,
     QueueFullError,
+    StoredResult,
     StoreUnavailableError,
     interrupted_error,
+    motion_count,
 )
 from service.jobs.stores import check_postgres_url
 
@@ -68,6 +76,11 @@ DB_NOW = "extract(epoch FROM clock_timestamp())"  # the database's clock: one fo
 HOST = socket.gethostname()
 """This machine, in ``jobs.worker_host`` beside ``worker_pid``: a pid names a worker only on its host."""
 PING_AFTER_S = 2.0  # a kept connection idle longer is checked before it is used again
+SUMMARY_COLUMNS = (
+    "id, kind, status, created_at, started_at, finished_at, iteration, total, loss, error, cancel_requested,"
+    " result_motions AS motions"
+)
+"""What ``JobSummary.from_row`` reads: a job without its spec and result."""
 STORAGE_ERRORS = (psycopg.OperationalError, psycopg.InternalError, psycopg.InterfaceError)
 """What a failing server raises: connection lost or refused, admin shutdown, disk full, too many
 connections, statement timeout, serialization failure (OperationalError); read-only transaction, a
@@ -191,14 +204,15 @@ class PostgresJobStore(BaseJobStore):
             db.execute("SELECT pg_advisory_xact_lock(%s)", (CREATE_LOCK,))
             if idempotency_key is not None:
                 row = db.execute(
-                    "SELECT * FROM jobs WHERE idempotency_key = %s", (idempotency_key,)
+                    "SELECT id, body_hash FROM jobs WHERE idempotency_key = %s", (idempotency_key,)
                 ).fetchone()
                 if row is not None:
                     if row["body_hash"] != body_hash:
                         raise IdempotencyConflictError(
                             f"Idempotency-Key {idempotency_key!r} was used with another request"
                         )
-                    return Job.from_row(row), False
+                    job = db.execute("SELECT * FROM jobs WHERE id = %s", (row["id"],)).fetchone()
+                    return Job.from_row(job), False
             queued = db.execute("SELECT COUNT(*) AS n FROM jobs WHERE status = %s", (QUEUED,)).fetchone()["n"]
             if queued >= queue_limit:
                 raise QueueFullError(queue_limit)
@@ -265,26 +279,29 @@ class PostgresJobStore(BaseJobStore):
     def _finish(
         self, job_id: str, status: JobStatus, result: dict | None = None, error: dict | None = None
     ) -> None:
-        """Record a final status; raises ValueError for a result holding NaN or Infinity (not JSON)."""
+        """Record a final status (a result with its motion count); raises ValueError for a result holding NaN
+        or Infinity (not JSON)."""
         result_text = None if result is None else json.dumps(result, allow_nan=False)
+        motions = None if result is None else motion_count(result)
         error_text = None if error is None else json.dumps(error)
         with self._connect() as db:
             db.execute(
-                "UPDATE jobs SET status = %s, result = %s, error = %s, finished_at = %s"
+                "UPDATE jobs SET status = %s, result = %s, result_motions = %s, error = %s, finished_at = %s"
                 f" WHERE id = %s AND status IN {sql_list(UNFINISHED)}",
-                (status.value, result_text, error_text, time.time(), job_id),
+                (status.value, result_text, motions, error_text, time.time(), job_id),
             )
 
-    def request_cancel(self, job_id: str) -> Job | None:
+    def request_cancel(self, job_id: str) -> JobSummary | None:
         """Cancel a job: a queued one becomes ``cancelled`` at once, a running one gets the flag its
-        worker polls. Finished jobs are left as they are. None if the id is unknown."""
+        worker polls. Finished jobs are left as they are. Returns the job as it is then (without its spec
+        or result), None if the id is unknown."""
         with self._connect() as db:
             row = db.execute(
                 "UPDATE jobs SET"
                 " status = CASE WHEN status = %(queued)s THEN %(cancelled)s ELSE status END,"
                 " finished_at = CASE WHEN status = %(queued)s THEN %(now)s ELSE finished_at END,"
                 " cancel_requested = cancel_requested OR status = %(running)s"
-                " WHERE id = %(id)s RETURNING *",
+                f" WHERE id = %(id)s RETURNING {SUMMARY_COLUMNS}",
                 {
                     "queued": QUEUED,
                     "running": RUNNING,
@@ -293,7 +310,7 @@ class PostgresJobStore(BaseJobStore):
                     "id": job_id,
                 },
             ).fetchone()
-        return None if row is None else Job.from_row(row)
+        return None if row is None else JobSummary.from_row(row)
 
     def cancel_requested(self, job_id: str) -> bool:
         with self._connect() as db:
@@ -301,17 +318,72 @@ class PostgresJobStore(BaseJobStore):
         return bool(row and row["cancel_requested"])
 
     def get(self, job_id: str) -> Job | None:
+        """The whole job, its spec and result decoded (a worker's read: the routes read ``summary``,
+        ``spec`` or ``open_result``); None if unknown."""
         with self._connect() as db:
             row = db.execute("SELECT * FROM jobs WHERE id = %s", (job_id,)).fetchone()
         return None if row is None else Job.from_row(row)
 
-    def recent(self, limit: int = 50) -> list[Job]:
-        """The newest jobs first (results included)."""
+    def summary(self, job_id: str) -> JobSummary | None:
+        """The job without its spec or result (neither is fetched); None if unknown."""
+        with self._connect() as db:
+            row = db.execute(f"SELECT {SUMMARY_COLUMNS} FROM jobs WHERE id = %s", (job_id,)).fetchone()
+        return None if row is None else JobSummary.from_row(row)
+
+    def spec(self, job_id: str) -> dict | None:
+        """The job's spec alone, decoded; None if unknown."""
+        with self._connect() as db:
+            row = db.execute("SELECT spec FROM jobs WHERE id = %s", (job_id,)).fetchone()
+        return None if row is None else json.loads(row["spec"])
+
+    def open_result(self, job_id: str) -> StoredResult | None:
+        """The job's result as stored (JSON text, fetched as UTF-8 bytes in one piece, not decoded); None if
+        the job has none (unknown, unfinished, failed or purged)."""
+        with self._connect() as db:
+            row = (
+                db.cursor(binary=True)
+                .execute(
+                    "SELECT convert_to(result, 'UTF8') AS result FROM jobs"
+                    " WHERE id = %s AND result IS NOT NULL",
+                    (job_id,),
+                )
+                .fetchone()
+            )
+        return None if row is None else StoredResult(row["result"])
+
+    def export(self, job_id: str, name: str) -> bytes | None:
+        """The download ``name`` (``service.jobs.exports.export_name``) built from the job's result, or None
+        if it was not built yet."""
+        with self._connect() as db:
+            row = (
+                db.cursor(binary=True)
+                .execute("SELECT data FROM job_exports WHERE job_id = %s AND name = %s", (job_id, name))
+                .fetchone()
+            )
+        return None if row is None else bytes(row["data"])
+
+    def put_export(self, job_id: str, name: str, data: bytes) -> None:
+        """Keep download ``name`` of a succeeded job (one of that name kept already stays: the same
+        build's); nothing for a job that is gone (purged meanwhile) or has no result."""
+        try:
+            with self._connect() as db:
+                db.execute(
+                    "INSERT INTO job_exports (job_id, name, data, created_at)"
+                    " SELECT %s, %s, %s, %s WHERE EXISTS"
+                    " (SELECT 1 FROM jobs WHERE id = %s AND result IS NOT NULL)"
+                    " ON CONFLICT (job_id, name) DO NOTHING",
+                    (job_id, name, data, time.time(), job_id),
+                )
+        except psycopg.errors.ForeignKeyViolation:
+            pass  # the job was purged between the check and the insert
+
+    def recent(self, limit: int = 50) -> list[JobSummary]:
+        """The newest jobs first, without their specs or results."""
         with self._connect() as db:
             rows = db.execute(
-                "SELECT * FROM jobs ORDER BY created_at DESC, seq DESC LIMIT %s", (limit,)
+                f"SELECT {SUMMARY_COLUMNS} FROM jobs ORDER BY created_at DESC, seq DESC LIMIT %s", (limit,)
             ).fetchall()
-        return [Job.from_row(r) for r in rows]
+        return [JobSummary.from_row(r) for r in rows]
 
     def count(self, status: JobStatus | str) -> int:
         """How many jobs have ``status`` (``queued``: the queue depth)."""
@@ -485,7 +557,8 @@ class PostgresJobStore(BaseJobStore):
             )
 
     def purge_finished(self, older_than_s: float) -> int:
-        """Delete finished jobs (with their results) that finished more than ``older_than_s`` ago."""
+        """Delete finished jobs (with their results and, by the cascade, their downloads) that finished more
+        than ``older_than_s`` ago; returns how many jobs."""
         with self._connect() as db:
             return db.execute(
                 f"DELETE FROM jobs WHERE status IN {sql_list(FINAL)} AND finished_at < %s",

@@ -61,13 +61,14 @@ def is_postgres(database: str | Path) -> bool:
     return isinstance(parse_database(database), str)
 
 
-def open_store(database: str | Path) -> BaseJobStore:
+def open_store(database: str | Path, migrate: bool = True) -> BaseJobStore:
     """The job store ``database`` names (see ``parse_database``), opened: a PostgreSQL one with its pending
-    migrations applied, a SQLite one with its table created. StoreUnavailableError when it cannot be
-    reached, ValueError for a setting that names none."""
+    migrations applied (unless ``migrate`` is False: a helper process of a server that applied them), a
+    SQLite one with its tables created. StoreUnavailableError when it cannot be reached, ValueError for a
+    setting that names none."""
     target = parse_database(database)
     if isinstance(target, Path):
         return JobStore(target)
     from service.jobs.store_postgres import PostgresJobStore
 
-    return PostgresJobStore(target)
+    return PostgresJobStore(target, migrate=migrate)

@@ -3,7 +3,10 @@
 A worker never crashes on a job: every exception from ``run_job`` becomes a failed job whose ``error`` is
 ``service.errors.job_error`` (the problem the same exception gives an HTTP request).
 Progress goes to the store every ``PROGRESS_EVERY`` iterations (and on the last); the cancel flag is
-read at most every ``CANCEL_POLL_S`` seconds.
+read at most every ``CANCEL_POLL_S`` seconds, through every stage of the job (``StopCheck`` is the
+task's ``should_stop``, polled before each iteration and between the steps of the rendering,
+retargeting, resampling and result encoding after it: ``nemf_core.optimization.stopping``). A job
+stopped at any stage records no result: cancelled, or failed as timed out.
 
 Faults around a worker: while the store is unavailable (read-only, disk full) progress is skipped, the
 job keeps running and its outcome is written once the store takes it again (``Recorder``: retried every
@@ -30,7 +33,9 @@ import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
+from nemf_core.optimization.stopping import TaskStopped
 from service.errors import job_error
 from service.jobs.spec import batch_key
 from service.jobs.status import JobStatus
@@ -117,13 +122,7 @@ def execute(
 
     recorder = recorder or Recorder(store, server_alive=server_alive)
     stop = StopCheck(store, job.id, timeout_s, server_alive=server_alive, abort=abort)
-    try:
-        result = run_job(model, job.spec, ProgressWriter(store, job.id), stop)
-    except Exception as exc:  # any input may be bad; the worker must survive it
-        log.info("job %s failed: %s", job.id, exc)
-        outcome = Outcome(JobStatus.FAILED, error=job_error(exc))
-    else:
-        outcome = _outcome(stop, result)
+    outcome = _attempt(job.id, stop, lambda: run_job(model, job.spec, ProgressWriter(store, job.id), stop))
     if stop.orphaned:
         log.warning("job %s abandoned: the server has exited", job.id)
         return
@@ -141,8 +140,9 @@ def execute_batch(
     """Run claimed in-betweening jobs of one length and iteration count in one batched optimization
     and record each one's outcome as ``execute`` would. A job whose input does not decode fails alone;
     if the batch itself raises, every job is run again alone, so one job cannot fail another. The
-    batch stops early only when every job in it is cancelled (or timed out, or orphaned); a job
-    cancelled while the others go on ends cancelled when the batch ends. Each job's result is, bit for
+    batch stops early, at any stage, only when every job in it is cancelled (or timed out, or orphaned);
+    a job cancelled while the others go on ends cancelled when the batch's in-betweening ends, without
+    its result document being built. Each job's result is, bit for
     bit, the one it gets alone (``inbetween_batch``), and its progress (and so its final record) carries
     its own clip's loss, the one it reports alone, not the batch's mean."""
     from nemf_core.tasks.inbetween import inbetween_batch
@@ -186,6 +186,11 @@ def execute_batch(
             contact_weight=opts.get("contact_weight"),
             rig=opts.get("rig", "auto"),
         )
+    except TaskStopped:  # every job of the batch is cancelled, timed out or orphaned
+        for job, stop in zip(ready, stops):
+            if not stop.orphaned:
+                recorder.record(job.id, _outcome(stop, None), stop)
+        return
     except Exception as exc:
         log.info("batch of %d jobs failed (%s); running each alone", len(ready), exc)
         for job in ready:
@@ -196,8 +201,8 @@ def execute_batch(
         if stop.orphaned:
             log.warning("job %s abandoned: the server has exited", job.id)
             continue
-        result = job_result(model, "inbetween", motion, job.spec.get("options", {}))
-        recorder.record(job.id, _outcome(stop, result), stop)
+        build = partial(job_result, model, "inbetween", motion, job.spec.get("options", {}), stop)
+        recorder.record(job.id, _attempt(job.id, stop, build), stop)
 
 
 @dataclass(frozen=True)
@@ -221,13 +226,28 @@ class Outcome:
 CANCELLED = Outcome(JobStatus.CANCELLED)
 
 
-def _outcome(stop: StopCheck, result: dict) -> Outcome:
-    """How a job that ran to its end (or its stop) came out."""
+def _outcome(stop: StopCheck, result: dict | None) -> Outcome:
+    """How a job that ran to its end (``result``) or to its stop (None) came out."""
     if stop.timed_out:
         return _timed_out(stop.timeout_s)
-    if stop.cancelled:
+    if stop.cancelled or result is None:
         return CANCELLED
     return Outcome(JobStatus.SUCCEEDED, result=result)
+
+
+def _attempt(job_id: str, stop: StopCheck, work: Callable[[], dict]) -> Outcome:
+    """How ``work()``, which makes job ``job_id``'s result with ``stop`` as its stop check, came out:
+    its result; its cancel or timeout, at whatever stage ``stop`` stopped it (TaskStopped); or the
+    failure it raised (any input may be bad; the worker must survive it)."""
+    try:
+        result = work()
+    except TaskStopped as stopped:
+        log.info("job %s stopped during %s", job_id, stopped.stage)
+        return _outcome(stop, None)
+    except Exception as exc:
+        log.info("job %s failed: %s", job_id, exc)
+        return Outcome(JobStatus.FAILED, error=job_error(exc))
+    return _outcome(stop, result)
 
 
 def _timed_out(timeout_s: float) -> Outcome:

@@ -1,5 +1,7 @@
-"""``/health/live`` (the process answers) and ``/health/ready`` (model metadata read, every worker up, the
-job store taking writes: no worker's last write failed, and the server's own probe write goes through)."""
+"""``/health`` (the service is up: a person's first check, which also says where the probes are),
+``/health/live`` (the process answers) and ``/health/ready`` (model metadata read, every worker up, the
+job store taking writes: no worker's last write failed, and the server's own probe write goes through).
+None needs the API key."""
 
 from __future__ import annotations
 
@@ -11,6 +13,19 @@ from service.problems import Problem
 from service.state import ServiceState, StateDep
 
 router = APIRouter(prefix="/health", tags=["health"])
+
+
+@router.get("", summary="The service is up")
+def health(state: StateDep) -> dict:
+    """200 while the process answers, whatever the model and the workers do: ``model`` says whether the
+    model was read (``loaded``) or not (``unavailable``, the reason in ``/health/ready``). It does no work
+    and reads no job; ``ready`` names the route that says whether jobs can run."""
+    return {
+        "status": "up",
+        "model": "loaded" if state.skeleton is not None else "unavailable",
+        "live": "/health/live",
+        "ready": "/health/ready",
+    }
 
 
 @router.get("/live")

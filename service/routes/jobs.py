@@ -1,25 +1,35 @@
-"""Job resources: status, list, input, progress events (SSE), result (JSON, BVH or glTF) and cancellation."""
+"""Job resources: status, list, input, progress events (SSE), result (JSON, BVH or glTF) and cancellation.
+
+Status, list, cancel and event routes read a job's summary (``BaseJobStore.summary``: no spec, no result),
+the input route its spec alone. The JSON result is sent as stored, in pieces, never decoded; BVH and glTF
+downloads are built once per job and motion by ``service.jobs.exports`` (in helper processes of their own,
+a few at once) and sent as stored afterwards.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import json
 import time
+from collections.abc import Iterator
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse, PlainTextResponse, Response, StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 
-from nemf_core.io import bvh, gltf, json_motion
+from service.jobs import exports
 from service.jobs.status import FINAL, JobStatus
-from service.jobs.store import Job, StoreUnavailableError
+from service.jobs.store import JobSummary, StoredResult, StoreUnavailableError
 from service.problems import Problem, error_responses, invalid
 from service.schemas import JobList, JobOut
 from service.state import StateDep
 
 router = APIRouter(tags=["jobs"])
 GLB_MEDIA_TYPE = "model/gltf-binary"  # IANA's type for .glb
+MEDIA_TYPES = {"glb": GLB_MEDIA_TYPE, "bvh": "text/plain"}
+RESULT_PIECE_BYTES = 1 << 20  # the JSON result is sent in pieces of this size
+EXPORT_RETRY_AFTER_S = 30
 
 
 def _unknown(job_id: str) -> Problem:
@@ -28,8 +38,9 @@ def _unknown(job_id: str) -> Problem:
     )
 
 
-def _job(state, job_id: str) -> Job:
-    job = state.store.get(job_id)
+def _job(state, job_id: str) -> JobSummary:
+    """The job without its spec or result; 404 if unknown."""
+    job = state.store.summary(job_id)
     if job is None:
         raise _unknown(job_id)
     return job
@@ -51,7 +62,9 @@ def get_input(job_id: str, state: StateDep) -> dict:
     """What the job was given, as queued: ``{"kind", "inputs", "options"}``. Motion inputs are motion
     sources (``{"format": "json", "document": ...}`` or ``{"format": "bvh", "text": ..., "units": ...}``),
     an in-betweening's ``keyframes`` is its keyframe document (the viewer draws both over the result)."""
-    spec = _job(state, job_id).spec
+    spec = state.store.spec(job_id)
+    if spec is None:
+        raise _unknown(job_id)
     return {"kind": spec.get("kind"), "inputs": spec.get("inputs", {}), "options": spec.get("options", {})}
 
 
@@ -64,7 +77,7 @@ def sse(event: str, data: dict) -> str:
     return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
 
 
-def _progress_data(job: Job) -> dict:
+def _progress_data(job: JobSummary) -> dict:
     return {"status": job.status, "iteration": job.iteration, "total": job.total, "loss": job.loss}
 
 
@@ -103,7 +116,7 @@ async def job_events(job_id: str, state: StateDep, request: Request) -> Streamin
             if await request.is_disconnected():
                 return
             try:
-                job = await run_in_threadpool(state.store.get, job_id)
+                job = await run_in_threadpool(state.store.summary, job_id)
             except StoreUnavailableError:  # keep the stream open; the store may come back
                 continue
             if job is None:  # purged while streaming
@@ -128,11 +141,11 @@ def cancel_job(job_id: str, state: StateDep) -> JobOut:
 @router.get(
     "/jobs/{job_id}/result",
     responses={
-        200: {"content": {"text/plain": {}, GLB_MEDIA_TYPE: {}}},
+        200: {"content": {"application/json": {}, "text/plain": {}, GLB_MEDIA_TYPE: {}}},
         **error_responses(401, 404, 409, 422, 503),
     },
 )
-def get_result(
+async def get_result(
     job_id: str,
     state: StateDep,
     format: Literal["json", "bvh", "glb"] = "json",
@@ -142,22 +155,52 @@ def get_result(
 ):
     """``{"motion": doc}`` or ``{"motions": [doc, ...]}``; ``format=bvh`` gives one motion as BVH text in
     centimetres, ``format=glb`` one as binary glTF (metres, Y up, a skinned rig with one animation);
-    ``index`` picks one of several."""
-    job = _job(state, job_id)
+    ``index`` picks one of several. The JSON is sent as stored; a BVH or glTF is built on its first
+    download (a few at once: others wait their turn) and sent as stored from then on."""
+    job = await run_in_threadpool(_job, state, job_id)
     if job.status != JobStatus.SUCCEEDED:
         why = f": {job.error.get('detail')}" if job.error else ""
         raise Problem(
             409, "Result not available", f"job {job_id} is {job.status}{why}", slug="result-not-ready"
         )
     if format == "json":
-        return JSONResponse(job.result)
-    docs = job.result["motions"] if "motions" in job.result else [job.result["motion"]]
-    if index is None and len(docs) > 1:
-        raise invalid("index", f"this job has {len(docs)} motions; pick one with index=0..{len(docs) - 1}")
-    i = index or 0
-    if i >= len(docs):
-        raise invalid("index", f"this job has {len(docs)} motion(s)")
-    motion = json_motion.from_dict(docs[i])
-    if format == "glb":
-        return Response(gltf.to_glb(motion), media_type=GLB_MEDIA_TYPE)
-    return PlainTextResponse(bvh.dumps(motion.to_units("cm")), media_type="text/plain")
+        stored = await run_in_threadpool(state.store.open_result, job_id)
+        if stored is None:  # purged since
+            raise _unknown(job_id)
+        headers = {"Content-Length": str(stored.size)}
+        return StreamingResponse(_pieces(stored), media_type="application/json", headers=headers)
+    return Response(await _download(state, job, format, index), media_type=MEDIA_TYPES[format])
+
+
+def _pieces(stored: StoredResult) -> Iterator[bytes]:
+    """The stored text in pieces of ``RESULT_PIECE_BYTES``; closes ``stored`` at the end."""
+    with stored:
+        while piece := stored.read(RESULT_PIECE_BYTES):
+            yield piece
+
+
+async def _download(state, job: JobSummary, fmt: str, index: int | None) -> bytes:
+    """Download ``fmt`` of motion ``index`` of a succeeded job: as stored, or built now (and stored) by
+    ``exports.EXPORTS``, waited for without a thread of the request pool. 422 naming ``index`` for a
+    motion the result does not hold, 404 for a job purged meanwhile, 503 for a build that failed."""
+    if job.motions is not None:
+        try:
+            index = exports.pick(index, job.motions)
+        except exports.ExportRefused as exc:
+            raise invalid(exc.field, exc.detail) from None
+        data = await run_in_threadpool(state.store.export, job.id, exports.export_name(fmt, index))
+        if data is not None:
+            return data
+    try:
+        name = await asyncio.wrap_future(exports.EXPORTS.build(state.settings.database, job.id, fmt, index))
+    except exports.ExportGone:
+        raise _unknown(job.id) from None
+    except exports.ExportRefused as exc:
+        raise invalid(exc.field, exc.detail) from None
+    except exports.ExportFailed as exc:
+        retry = {"Retry-After": str(EXPORT_RETRY_AFTER_S)}
+        raise Problem(503, "Download unavailable", str(exc), slug="export-failed", headers=retry) from None
+    data = await run_in_threadpool(state.store.export, job.id, name)
+    if data is None:  # purged since
+        raise _unknown(job.id)
+    return data

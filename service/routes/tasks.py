@@ -28,6 +28,7 @@ from nemf_core.tasks.fit import FitConfig
 from nemf_core.tasks.keyframe_rate import model_length
 from service import schemas
 from service.jobs.spec import decode_inputs, job_spec
+from service.limits import check_result_size
 from service.problems import Problem, error_responses, field_error, invalid
 from service.request_forms import TaskForm, openapi, read_task
 from service.schemas import JobOut
@@ -65,7 +66,8 @@ OPTIONS_TEXT = (
 def _check_limits(state: ServiceState, spec: dict) -> None:
     """Decode the inputs (422 on any error) and apply the server's limits to them and the options. A
     keyframe document's length is held to the limit before its keyframes are decoded; a rig is bound as
-    the job will bind it (``_check_rig``)."""
+    the job will bind it (``_check_rig``); the result's size is held to ``max_result_values``
+    (``service.limits.check_result_size``)."""
     s = state.settings
     if spec["kind"] == "inbetween":
         _check_keyframe_length(state, spec["inputs"].get("keyframes"))
@@ -79,7 +81,7 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
             frames = _inbetween_frames(state, value.length, value.fps)
             if not value.skeleton.same_rig(state.skeleton):
                 _check_rig(state, value.skeleton, rig, "keyframes.skeleton.offsets")
-            _check_method(state, opts.get("method", "nemf"), value, frames)
+            _check_method(state, opts.get("method", "auto"), value, frames)
         elif isinstance(value, Skeleton):  # a sampling job's target rig
             target = opts.get("skeleton")
             _check_rig(
@@ -92,6 +94,8 @@ def _check_limits(state: ServiceState, spec: dict) -> None:
             if spec["kind"] != "fit":
                 bvh = spec["inputs"][name].get("format") == "bvh"
                 _check_rig(state, value.skeleton, rig, name if bvh else f"{name}.skeleton.offsets")
+    clip = int(state.metadata["clip_length"])  # the result's size (service.limits), before the job is made
+    check_result_size(spec["kind"], decoded, opts, state.skeleton, fps, clip, s.max_result_values)
     if spec["kind"] == "fit" and "iterations" not in opts:
         opts["iterations"] = min(FitConfig().iterations_for(decoded["motion"].num_frames), s.max_iterations)
     if opts.get("iterations", 0) > s.max_iterations:
@@ -140,7 +144,7 @@ def _check_rig(state: ServiceState, skeleton: Skeleton, rig, field: str) -> None
 def _check_method(state: ServiceState, method: str, keyframes: Keyframes, frames: int) -> None:
     """422 for a transition method (``tasks.inbetween.METHODS``) that this model or these keyframes
     cannot take: a model without a transition model, keys at another rate or longer than a clip."""
-    if method == "nemf":
+    if method in ("auto", "nemf"):  # auto runs nemf where the transition methods cannot
         return
     if "transition" not in state.metadata.get("parts", []):
         raise invalid("method", f"{method!r} needs a model with a transition model; this one has none")
@@ -218,9 +222,9 @@ async def fit(request: Request, state: LoadedDep, idempotency_key: IdempotencyKe
 
 @_route("inbetween")
 async def inbetween(request: Request, state: LoadedDep, idempotency_key: IdempotencyKey = None):
-    """Fill the frames between keyframes (README: Keyframe JSON); the keyframes are kept exactly. The body:
-    ``{"keyframes": <keyframe JSON>, "iterations": 200}``, or the keyframe file as it is (its ``keyframes``
-    a list) with ``?iterations=200`` in the query."""
+    """Fill the frames between keyframes (docs/guide/formats.md#keyframe-json); the keyframes are kept
+    exactly. The body: ``{"keyframes": <keyframe JSON>, "iterations": 200}``, or the keyframe file as it
+    is (its ``keyframes`` a list) with ``?iterations=200`` in the query."""
     return await _task(request, state, "inbetween", idempotency_key)
 
 

@@ -9,6 +9,7 @@ import torch
 
 from nemf_core.errors import BVHError, MotionFormatError
 from nemf_core.io import bvh, load_motion, save_motion
+from nemf_core.io.formats import MAX_END_SITES
 from nemf_core.motion.kinematics import motion_global_positions
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.skeleton import MAX_JOINTS, Skeleton
@@ -522,3 +523,24 @@ def test_a_chain_as_deep_as_the_joint_limit_round_trips():
     )
     widest = max(len(line) - len(line.lstrip()) for line in text.splitlines()[: -motion.num_frames])
     assert widest <= 2 * bvh.MAX_INDENT + 4
+
+
+def end_sites_text(count: int) -> str:
+    """A two-joint BVH whose leaf carries ``count`` End Sites."""
+    lines = ["HIERARCHY", "ROOT Hips", "{", "OFFSET 0 0 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
+    lines += ["JOINT Head", "{", "OFFSET 0 10 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
+    lines += ["End Site", "{", "OFFSET 0 1 0", "}"] * count
+    lines += ["}", "}", "MOTION", "Frames: 1", "Frame Time: 0.04", "0 0 0 0 0 0"]
+    return "\n".join(lines) + "\n"
+
+
+def test_more_end_sites_than_the_limit_are_refused_at_the_first_one_over():
+    """100,000 End Sites were read (10.6 s in the service), and carried into every result and glb."""
+    text = end_sites_text(MAX_END_SITES + 1)
+    err = error_of(text)
+    first_over = [i for i, line in enumerate(text.splitlines()) if line == "End Site"][MAX_END_SITES]
+    assert err.line == first_over + 1 and f"more than {MAX_END_SITES} End Sites" in str(err)
+
+
+def test_as_many_end_sites_as_the_limit_read():
+    assert len(bvh.loads(end_sites_text(MAX_END_SITES)).skeleton.end_site_parents) == MAX_END_SITES

@@ -10,6 +10,7 @@ import pytest
 
 from nemf_core.errors import MotionFormatError
 from nemf_core.io import bvh, json_motion, load_motion, save_motion
+from nemf_core.io.formats import MAX_END_SITES
 from nemf_core.motion.kinematics import motion_global_positions
 from nemf_core.motion.motion import Motion
 from nemf_core.motion.skeleton import MAX_JOINTS, Skeleton
@@ -310,6 +311,15 @@ def test_bad_end_site_offset_is_named():
     doc = base_doc()
     doc["skeleton"]["end_sites"] = [{"joint": "head", "offset": [0.0, 1.0]}]
     assert error_of(doc).field == "skeleton.end_sites[0].offset"
+
+
+def test_more_end_sites_than_the_limit_are_refused_by_their_count():
+    doc = base_doc()
+    doc["skeleton"]["end_sites"] = [{"joint": "head", "offset": [0.0, 1.0, 0.0]}] * (MAX_END_SITES + 1)
+    err = error_of(doc)
+    assert err.field == "skeleton.end_sites" and f"more than the limit of {MAX_END_SITES}" in str(err)
+    doc["skeleton"]["end_sites"] = doc["skeleton"]["end_sites"][:MAX_END_SITES]
+    assert len(json_motion.from_dict(doc).skeleton.end_site_parents) == MAX_END_SITES
 
 
 @pytest.mark.parametrize(

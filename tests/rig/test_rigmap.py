@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from nemf_core.errors import MotionFormatError, RigMapError, TaskInputError
+from nemf_core.io.formats import MAX_RIG_MAP_ENTRIES
 from nemf_core.motion.skeleton import Skeleton
 from nemf_core.rig.presets import PRESETS
 from nemf_core.rig.rigmap import load_rig_map, resolve_rig
@@ -143,3 +144,65 @@ def test_rig_map_files_are_read_with_errors_naming_the_place(tmp_path):
     with pytest.raises(MotionFormatError) as caught:
         load_rig_map(bad)
     assert caught.value.field == "Hips"
+
+
+# --- hostile maps (issue 27, item 2) -----------------------------------------------------------------
+
+
+def test_a_map_of_more_entries_than_the_limit_is_refused_by_its_size(model_skeleton):
+    """250,000 unknown joints made a 146 MB message (each repeated the model's joint names)."""
+    rig = {f"j{i:06d}": "Hips" for i in range(250_000)}
+    with pytest.raises(RigMapError) as caught:
+        resolve_rig(model_skeleton, model_skeleton, rig)
+    message = str(caught.value)
+    assert (
+        f"250,000 entries, more than the limit of {MAX_RIG_MAP_ENTRIES:,}" in message and len(message) < 400
+    )
+
+
+def test_keys_that_are_not_model_joints_make_one_problem_of_bounded_length(model_skeleton):
+    rig = {f"j{i:03d}": "Hips" for i in range(MAX_RIG_MAP_ENTRIES)}
+    with pytest.raises(RigMapError) as caught:
+        resolve_rig(model_skeleton, model_skeleton, rig)
+    message = str(caught.value)
+    assert (
+        "'j000', 'j001'" in message
+        and f"and {MAX_RIG_MAP_ENTRIES - 10:,} more are not model joints" in message
+    )
+    assert message.count("Shoulder_L") == 1 and len(message) < 1_500
+
+
+def test_a_huge_value_is_shown_briefly(model_skeleton):
+    with pytest.raises(RigMapError) as caught:
+        resolve_rig(model_skeleton, model_skeleton, {"Hips": "x" * 4_000_000})
+    assert "'Hips' -> 'xxx" in str(caught.value) and len(str(caught.value)) < 1_000
+
+
+def test_each_value_is_looked_up_without_going_through_the_rigs_joints(model_skeleton, monkeypatch):
+    """Values matched by normalized name normalized every joint of the rig for each entry (entries x
+    joints); the rig's names are normalized once."""
+    from nemf_core.rig import rigmap
+
+    extra = 1_000
+    rig = model_skeleton.replace(
+        names=(*model_skeleton.names, *(f"finger{i}" for i in range(extra))),
+        parents=(*model_skeleton.parents, *([0] * extra)),
+        offsets=np.vstack([model_skeleton.offsets, np.full((extra, 3), 0.01)]),
+        euler_orders=(),
+    )
+    found = resolve_rig(rig, model_skeleton, {m: m.upper() for m in model_skeleton.names})
+    assert found.joints == {m: m for m in model_skeleton.names}  # matched by normalized name
+    calls = []
+    normalize = rigmap.normalize_name
+    monkeypatch.setattr(rigmap, "normalize_name", lambda n: calls.append(n) or normalize(n))
+    with pytest.raises(RigMapError, match="the rig has no joint 'nosuch0'"):
+        resolve_rig(rig, model_skeleton, {m: f"nosuch{j}" for j, m in enumerate(model_skeleton.names)})
+    assert len(calls) <= rig.num_joints + model_skeleton.num_joints  # not 21 x 1,021
+
+
+def test_a_rig_map_file_of_more_entries_than_the_limit_is_refused(tmp_path):
+    path = tmp_path / "map.json"
+    path.write_text(json.dumps({f"j{i}": "x" for i in range(MAX_RIG_MAP_ENTRIES + 1)}))
+    with pytest.raises(MotionFormatError, match=f"at most {MAX_RIG_MAP_ENTRIES:,} entries") as caught:
+        load_rig_map(path)
+    assert caught.value.field == "$"

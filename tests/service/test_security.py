@@ -23,7 +23,7 @@ from service.app import create_app
 from service.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
-UNGUARDED = ("/health/",)
+UNGUARDED = ("/health",)  # /health, /health/live, /health/ready
 
 
 def api_routes(app) -> list[tuple[str, str]]:

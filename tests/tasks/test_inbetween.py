@@ -443,3 +443,67 @@ def test_the_transition_methods_are_refused_where_they_cannot_run(model, transit
     doc["fps"] = 60
     with pytest.raises(TaskInputError, match="at the model's 30 fps"):
         inbetween(transition_model, kfio.from_dict(doc, model.skeleton), iterations=1, method="transition")
+
+
+def test_the_transition_methods_foot_lock_follows_the_transition_models_contacts(
+    transition_model, truth, monkeypatch
+):
+    """With method='transition' the foot lock pins the feet where the transition model says they are
+    planted, not where the GMP does: contacts the lock receives are the transition model's."""
+    from nemf_core.model import transition as transition_module
+    from nemf_core.tasks import foot_lock as foot_lock_module
+
+    kf = kfio.from_dict(keyframe_doc(truth, (0, 12, 29)), transition_model.skeleton)
+    seen = []
+    real = foot_lock_module.foot_lock
+
+    def spy(motion, profile, contacts=None, **kw):
+        seen.append(np.array(contacts))
+        return real(motion, profile, contacts=contacts, **kw)
+
+    monkeypatch.setattr(foot_lock_module, "foot_lock", spy)
+    probs = []
+    real_fill = transition_module.transition_fill
+
+    def fill_spy(*args, **kw):
+        out = real_fill(*args, **kw)
+        probs.append(out[2])
+        return out
+
+    monkeypatch.setattr(transition_module, "transition_fill", fill_spy)
+    locked = inbetween(transition_model, kf, method="transition", foot_lock=True)
+    assert len(seen) == 1 and len(probs) == 1
+    np.testing.assert_allclose(seen[0], probs[0][0].double().numpy())
+    free = inbetween(transition_model, kf, method="transition")
+    for f in kf.frames:  # keys still exact
+        np.testing.assert_allclose(locked.root_positions[f], truth.root_positions[f], atol=1e-9)
+    assert locked.num_frames == free.num_frames
+
+
+def test_auto_runs_the_checkpoints_chosen_method_where_it_can_and_nemf_elsewhere(
+    model, transition_model, truth, monkeypatch
+):
+    from nemf_core.tasks.inbetween import auto_method
+
+    kf = kfio.from_dict(keyframe_doc(truth, (0, 12, 29)), transition_model.skeleton)
+    # no choice recorded, or no transition model: nemf
+    assert auto_method(transition_model, 30, 30.0) == "nemf" and auto_method(model, 30, 30.0) == "nemf"
+    np.testing.assert_array_equal(
+        inbetween(model, kf, iterations=2).rotations,
+        inbetween(model, kf, iterations=2, method="nemf").rotations,
+    )
+    monkeypatch.setitem(transition_model.metadata, "inbetween", {"method": "transition"})
+    assert auto_method(transition_model, 30, 30.0) == "transition"
+    assert auto_method(transition_model, transition_model.clip_length + 1, 30.0) == "nemf"  # long: windows
+    assert auto_method(transition_model, 30, 60.0) == "nemf"  # another rate
+    auto = inbetween(transition_model, kf, iterations=2)
+    np.testing.assert_array_equal(
+        auto.rotations, inbetween(transition_model, kf, method="transition").rotations
+    )
+    doc = keyframe_doc(truth, (0, 29))
+    doc["fps"] = 60  # the transition model cannot take it: auto falls back to the optimization
+    at_60 = kfio.from_dict(doc, transition_model.skeleton)
+    np.testing.assert_array_equal(
+        inbetween(transition_model, at_60, iterations=2).rotations,
+        inbetween(transition_model, at_60, iterations=2, method="nemf").rotations,
+    )

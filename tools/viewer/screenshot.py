@@ -1,4 +1,4 @@
-"""Screenshot the viewer playing an in-betweening (the picture in the README).
+"""Screenshot the viewer playing an in-betweening (the picture in docs/guide/viewer.md).
 
     NEMF_DATABASE=$(mktemp -d)/jobs.sqlite3 NEMF_PORT=8765 nemf serve &
     python tools/viewer/screenshot.py --url http://127.0.0.1:8765 \

@@ -1,7 +1,8 @@
 """The HTTP request of each endpoint, built as plain data (``Call``) that the sync and the async client
 send alike.
 
-Task requests take the forms the service reads (README, "Files as they are"; ``service.request_forms``):
+Task requests take the forms the service reads (docs/guide/service.md#options-and-bodies;
+``service.request_forms``):
 
 - a JSON input goes in the *wrapped* JSON body with the options (``{"keyframes": {...}, "iterations":
   20}``, ``application/json``);

@@ -7,7 +7,8 @@ them) apply each exactly once and a failing migration leaves the schema as it wa
 edited once released: a change is a new file. Tables are created in the connection's first schema of
 ``search_path`` (``public`` unless the URL says ``?options=-csearch_path%3Dname``).
 
-The SQLite store keeps its ``CREATE TABLE IF NOT EXISTS`` schema (``service.jobs.store.SCHEMA``).
+The SQLite store keeps its ``CREATE TABLE IF NOT EXISTS`` schema (``service.jobs.store.SCHEMA``), with the
+same tables where a change adds one (``0004_downloads``: ``job_exports``).
 """
 
 from __future__ import annotations

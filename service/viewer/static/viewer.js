@@ -3,6 +3,7 @@
 //
 // The API key comes from the URL fragment (#key=...) or the key field; it is kept in sessionStorage and
 // sent as X-API-Key on every /v1 request. window.nemfViewer exposes the state for tests and scripts.
+// boot.js imports this module only where the browser offers WebGL 2.
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
@@ -551,6 +552,7 @@ const ready = (async () => {
 
 window.nemfViewer = {
   ready,
+  webgl: true,
   errors,
   panels: () => panels.map((p) => ({
     name: p.name, kind: p.kind, job: p.job ?? null, frames: p.frames, fps: p.fps,

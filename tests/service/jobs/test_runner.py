@@ -2,6 +2,8 @@ import pytest
 
 from nemf_core.errors import MotionFormatError
 from nemf_core.io import json_motion
+from nemf_core.optimization.stopping import TaskStopped
+from service.jobs import runner
 from service.jobs.runner import run_job
 from service.jobs.spec import job_spec, json_source
 from tests.service.conftest import motion_doc
@@ -21,11 +23,38 @@ def test_a_sample_spec_gives_count_motions(model):
     assert len(result["motions"]) == 2
 
 
-def test_should_stop_ends_the_optimization_early(model):
+def test_should_stop_ends_the_optimization_early_with_no_result(model):
     seen = []
     spec = job_spec("reconstruct", {"motion": json_source(motion_doc(30))}, {"iterations": 50})
-    run_job(model, spec, lambda i, n, loss: seen.append(i), lambda: len(seen) >= 3)
+    with pytest.raises(TaskStopped, match="optimization"):
+        run_job(model, spec, lambda i, n, loss: seen.append(i), lambda: len(seen) >= 3)
     assert seen == [1, 2, 3]
+
+
+def _counted(monkeypatch, owner, name: str) -> list[int]:
+    """Replace ``owner.name`` by a wrapper that counts its calls; returns the count (a list)."""
+    calls: list[int] = []
+    real = getattr(owner, name)
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(owner, name, counting)
+    return calls
+
+
+@pytest.mark.parametrize(
+    "owner, name", [(runner, "predicted_contacts"), (json_motion, "to_dict")], ids=["contacts", "encoding"]
+)
+def test_a_stop_while_the_result_is_built_raises_before_the_next_motion(model, monkeypatch, owner, name):
+    """Three samples: a stop after the first one's contacts (or its JSON document) ends the job there,
+    with no result, instead of building the other two."""
+    built = _counted(monkeypatch, owner, name)
+    spec = job_spec("sample", {}, {"count": 3, "seed": 1, "out_units": "m", "out_up_axis": "z"})
+    with pytest.raises(TaskStopped):
+        run_job(model, spec, None, lambda: len(built) >= 1)
+    assert len(built) == 1
 
 
 def test_bad_input_raises_the_core_error_naming_the_field(model):

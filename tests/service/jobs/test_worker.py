@@ -1,5 +1,7 @@
 """A worker's handling of one job: outcomes recorded in the store, throttled progress, no crash."""
 
+import pytest
+
 from service.jobs.spec import job_spec, json_source
 from service.jobs.worker import ProgressWriter, execute
 from tests.service.conftest import motion_doc
@@ -124,3 +126,75 @@ def test_a_batch_records_each_jobs_own_outcome(model, store):
         alone = store.create("inbetween", spec, queue_limit=8)[0]
         execute(model, store, store.claim(worker_pid=2), timeout_s=60)
         assert done[i].result == store.get(alone.id).result
+
+
+def long_high_rate_spec(model, seed: int = 0) -> dict:
+    """An in-betweening at 60 fps spanning two and a half clips at the model's rate (three windows, each
+    rendered at 60 fps), keyed every half second."""
+    length = 5 * model.clip_length
+    doc = keyframe_doc(length, [*range(0, length, 30), length - 1], seed) | {"fps": 60}
+    return job_spec("inbetween", {"keyframes": doc}, {"iterations": 2})
+
+
+class StopsDuringRendering:
+    """Stop checks that read the store at every call (no poll interval), and a ``decode_tensors`` for the
+    in-betweening's rendering that, at its first call, asks ``stop`` (``"cancel"``: the job's DELETE, on
+    the store; ``"timeout"``: its deadline passes) of the jobs in ``targets``; ``rendered`` counts the
+    windows decoded."""
+
+    def __init__(self, monkeypatch, store, how: str):
+        import nemf_core.tasks.inbetween as inbetween_module
+        from service.jobs import worker
+
+        self.store, self.how, self.targets, self.rendered = store, how, [], []
+        self.checks: dict[str, worker.StopCheck] = {}
+        self._decode, stop_check = inbetween_module.decode_tensors, worker.StopCheck
+
+        def check(store, job_id, *args, **kwargs):
+            self.checks[job_id] = stop_check(store, job_id, *args, poll_s=0.0, **kwargs)
+            return self.checks[job_id]
+
+        monkeypatch.setattr(worker, "StopCheck", check)
+        monkeypatch.setattr(inbetween_module, "decode_tensors", self.decode)
+
+    def decode(self, *args, **kwargs):
+        if not self.rendered:
+            for job_id in self.targets:
+                if self.how == "cancel":
+                    self.store.request_cancel(job_id)
+                else:
+                    self.checks[job_id].deadline = 0.0
+        self.rendered.append(1)
+        return self._decode(*args, **kwargs)
+
+
+@pytest.mark.parametrize("how, status", [("cancel", "cancelled"), ("timeout", "failed")])
+def test_a_stop_during_the_rendering_ends_the_job_there_with_no_result(
+    model, store, monkeypatch, how, status
+):
+    """A DELETE (or the timeout) that comes once the optimization is over, while the first of three
+    windows renders, ends the job after that window: cancelled (or timed out), not succeeded."""
+    stops = StopsDuringRendering(monkeypatch, store, how)
+    job = _claimed(store, long_high_rate_spec(model))
+    stops.targets.append(job.id)
+    execute(model, store, job, timeout_s=60)
+    done = store.get(job.id)
+    assert done.status == status and done.result is None and len(stops.rendered) == 1
+    assert how == "cancel" or done.error["title"] == "Job timed out"
+
+
+def test_a_batch_job_cancelled_during_the_rendering_ends_cancelled_and_the_other_succeeds(
+    model, store, monkeypatch
+):
+    from service.jobs.spec import batch_key
+    from service.jobs.worker import execute_batch
+
+    stops = StopsDuringRendering(monkeypatch, store, "cancel")
+    ids = [store.create("inbetween", long_high_rate_spec(model, s), queue_limit=8)[0].id for s in (0, 1)]
+    first = store.claim(worker_pid=1)
+    jobs = [first, *store.claim_like(1, first, limit=7, key=batch_key)]
+    stops.targets.append(ids[0])
+    execute_batch(model, store, jobs, timeout_s=60)
+    done = [store.get(i) for i in ids]
+    assert [j.status for j in done] == ["cancelled", "succeeded"]
+    assert done[0].result is None and done[1].result["motion"]["fps"] == 60
