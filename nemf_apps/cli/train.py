@@ -63,6 +63,20 @@ def _set_fields(known: list[str], overrides: list[str] | None) -> dict:
     return fields
 
 
+def _patterns(text: str) -> dict[str, float]:
+    """``--patterns NAME=WEIGHT,...`` as a dict (names and weights are checked by the train config)."""
+    out = {}
+    for item in text.split(","):
+        name, sep, weight = item.strip().partition("=")
+        try:
+            out[name] = float(weight)
+        except ValueError:
+            raise typer.BadParameter(f"{item!r}: expected NAME=WEIGHT", param_hint="--patterns") from None
+        if not sep:
+            raise typer.BadParameter(f"{item!r}: expected NAME=WEIGHT", param_hint="--patterns")
+    return out
+
+
 def _model_config(name: str, overrides: list[str] | None):
     from nemf_core.model.config import ModelConfig, model_config
 
@@ -262,6 +276,12 @@ def transition(
         list[str] | None,
         typer.Option("--set", help="override a transition config field, e.g. --set width=128 (JSON values)"),
     ] = None,
+    patterns: Annotated[
+        str | None,
+        typer.Option(
+            help="window patterns and their weights, e.g. lafan1=0.75,every=0.15,partial=0.05,root_only=0.05"
+        ),
+    ] = None,
 ) -> None:
     """Train the transition model (in-betweening as a learned correction of interpolation) for a
     checkpoint; OUT/best.safetensors holds the checkpoint with it, OUT/log.csv the losses."""
@@ -285,6 +305,7 @@ def transition(
             bf16=bf16,
             seed=seed,
             mirror=mirror,
+            patterns=None if patterns is None else _patterns(patterns),
         )
         tcfg = TransitionTrainConfig(**{k: v for k, v in changes.items() if v is not None})
         summary = train_transition(
@@ -303,13 +324,25 @@ def latent_prior(
     mirror: Annotated[
         bool, typer.Option("--mirror/--no-mirror", help="also fit to the clips' mirror images")
     ] = False,
+    centres: Annotated[
+        bool,
+        typer.Option(
+            "--centres/--gaussian",
+            help="sample from a kernel density around the encodings (stored in the checkpoint) or from "
+            "their Gaussian alone",
+        ),
+    ] = True,
+    bandwidth: Annotated[
+        float, typer.Option(min=0.0, help="the kernel density's noise, in units of the encodings' spread")
+    ] = 0.45,
 ) -> None:
-    """Fit the Gaussian that sampling draws latents from (the mean and covariance of the training clips'
-    encodings) and write the checkpoint with it."""
+    """Fit the latent prior that sampling draws from (the training clips' encodings: their mean and
+    covariance, and with --centres the encodings themselves, around which draws fall) and write the
+    checkpoint with it."""
     from nemf_core.training.latents import add_latent_prior
 
     with user_errors():
-        fitted = add_latent_prior(checkpoint, data, out, mirror=mirror)
+        fitted = add_latent_prior(checkpoint, data, out, mirror=mirror, centres=centres, bandwidth=bandwidth)
     typer.echo(json.dumps(fitted))
 
 

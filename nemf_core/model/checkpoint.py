@@ -207,7 +207,9 @@ def load_checkpoint(
         modules.append(("keyframe_encoder", KeyframeEncoder(skeleton.parents, config)))
         parts = (*parts, "keyframe_encoder")
     if "latent_prior" in meta["parts"] and "prior" in parts:
-        modules.append(("latent_prior", LatentGaussian(config.z_local, config.z_global)))
+        centres = tensors.get("latent_prior.local_centres")
+        n = 0 if centres is None else int(centres.shape[0])
+        modules.append(("latent_prior", LatentGaussian(config.z_local, config.z_global, centres=n)))
         parts = (*parts, "latent_prior")
     if "transition" in meta["parts"]:
         modules.append(("transition", build_transition(meta, skeleton, profile)))

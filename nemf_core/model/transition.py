@@ -54,15 +54,19 @@ class TransitionConfig:
     attention heads and a GELU feed-forward of ``feedforward`` channels; ``dropout`` in training;
     ``max_frames``: the longest window (the NeMF model's clip length), one learned position embedding
     per frame; ``key_distance_clip``: frames at which the distance-to-key inputs saturate.
-    The default has 2.75 M parameters for a 21-joint skeleton (one training step of 32 windows of 128
-    frames takes about 4 s on one thread of the 2-core development CPU, 256 x 4 layers about 5.5 s).
+    The default has 0.66 M parameters for a 21-joint skeleton, sized for an hour or two of training on
+    one core of a CPU (the products dominate a step; on the AMD EPYC AVX2 development machine a 1.3 M
+    model, 160 x 4 layers, took about 0.7 s per step of 32 LAFAN1 windows on one quiet thread, and after
+    600 steps the 0.66 M one was already x0.81 of interpolation on LAFAN1 validation windows where the
+    1.3 M one, on a mix of patterns, was still x1.0 after 1,200). No dropout: the runs this size allows
+    see each clip a few hundred times at most, each in new windows.
     """
 
-    width: int = 192
-    layers: int = 6
-    heads: int = 6
-    feedforward: int = 768
-    dropout: float = 0.1
+    width: int = 128
+    layers: int = 3
+    heads: int = 4
+    feedforward: int = 512
+    dropout: float = 0.0
     max_frames: int = 128
     key_distance_clip: int = 64
 

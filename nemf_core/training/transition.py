@@ -5,15 +5,18 @@ mirror images are clips too) and one window pattern for the batch (:data:`PATTER
 frames at a random start in each clip, with what a user would give in it. The window is filled and
 turned to face forward at its first frame exactly as :func:`model.transition.transition_fill` does
 (``canonical_fill``; the captured window takes the same turn), the network corrects the fill, and the
-result is compared with the captured window over all its frames: L1 of the local rotations' 6D, of
+result is compared with the captured window over the frames that are not wholly given (at a frame with
+every rotation and the root given, the keys are restored whatever the network says, so scoring it
+would only dilute the loss with frames that the fill already has right): L1 of the local rotations' 6D, of
 the global rotations' 6D, of the global (FK) joint positions (m) and their velocities (m/s), of the
 root position (m), and the BCE of the contact logits against the dataset's contacts
 (:class:`TransitionTrainConfig` weights them).
 
 Validation uses fixed windows of the val split (seeded by ``seed + 1``; every val clip once with every
 pattern), the same at every evaluation; ``val_pose`` is the validation loss without the contact term,
-and the ``val_fill_*`` columns of the log score the interpolation itself (what an untrained model
-gives) on the same windows: ``val_fill_pose`` is the figure to beat (``val_fill_total`` counts the
+``val_pose_<pattern>`` the same over one pattern's windows (``val_pose_lafan1`` follows the LAFAN1
+benchmark), and the ``val_fill_*`` columns of the log score the interpolation itself (what an untrained
+model gives) on the same windows: ``val_fill_pose`` is the figure to beat (``val_fill_total`` counts the
 interpolation's contact term as an even guess, 0.1 x log 2).
 
 Files in the run folder (re-running the same command resumes):
@@ -47,7 +50,7 @@ from nemf_core.training.data import load_clips
 from nemf_core.training.keyframes import clip_rotations
 from nemf_core.training.trainer import plot_curves, write_log
 
-PATTERNS = {"lafan1": 0.4, "every": 0.3, "partial": 0.15, "root_only": 0.15}
+PATTERNS = {"lafan1": 0.75, "every": 0.15, "partial": 0.05, "root_only": 0.05}
 """The window patterns and how often a batch draws each:
 
 - ``lafan1``: 10 context frames, a gap of 5-60 frames and one target frame (T = 16-71), whole poses;
@@ -58,6 +61,10 @@ PATTERNS = {"lafan1": 0.4, "every": 0.3, "partial": 0.15, "root_only": 0.15}
 - ``root_only``: as ``every``, keys that give only the root's position and orientation.
 
 The first frame always gives the root's position and orientation (the frame the window is turned to).
+The weights favour LAFAN1 windows: they are short (cheap) and what the in-betweening benchmark scores; a
+run on the AMD EPYC AVX2 machine with the old mix (0.55 / 0.2 / 0.15 / 0.1, and 0.4 / 0.3 / 0.15 / 0.15
+before it) was still no better than interpolation on LAFAN1 windows after 1,200 steps, while LAFAN1
+windows alone beat it by x0.81 after 600 steps of a smaller model.
 """
 
 
@@ -71,10 +78,10 @@ class TransitionTrainConfig:
     steps: int | None = None
     """Stop after this many steps in all (None: epochs x steps_per_epoch)."""
     batch_size: int = 32
-    lr: float = 5e-4
+    lr: float = 1e-3
     """Peak learning rate (AdamW): linear warm-up over ``warmup_steps``, then cosine decay to a tenth
     of it at the planned last step."""
-    warmup_steps: int = 100
+    warmup_steps: int = 200
     weight_decay: float = 0.01
     grad_clip: float = 1.0
     lambda_rot: float = 1.0
@@ -88,6 +95,15 @@ class TransitionTrainConfig:
     """bfloat16 autocast through ``nemf_core.cpu.use_bf16``: None where the CPU has bfloat16 hardware."""
     seed: int = 0
     patterns: dict[str, float] = field(default_factory=lambda: dict(PATTERNS))
+    """How often a batch draws each window pattern (:data:`PATTERNS`' names, weights >= 0, not all 0)."""
+
+    def __post_init__(self) -> None:
+        unknown = set(self.patterns) - set(PATTERNS)
+        if unknown:
+            raise ValueError(f"unknown window patterns {sorted(unknown)}; known: {list(PATTERNS)}")
+        weights = list(self.patterns.values())
+        if any(not math.isfinite(w) or w < 0 for w in weights) or not sum(weights) > 0:
+            raise ValueError(f"pattern weights must be finite, at least 0 and not all 0: {self.patterns}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -203,7 +219,8 @@ class TransitionStep:
         return clip_rotations(part, self.parents), part["root_positions"], part["contacts"]
 
     def terms(self, clips: dict[str, torch.Tensor], w: Windows, fill_only: bool = False) -> dict:
-        """Loss terms (scalars) of the windows; ``fill_only`` scores the interpolation itself."""
+        """Loss terms (scalars) of the windows over their frames not wholly given (:func:`scored_frames`);
+        ``fill_only`` scores the interpolation itself."""
         R_true, p_true, contacts = self.windows(clips, w)
         jm, rm = w.rotation_mask, w.root_mask
         with torch.no_grad():
@@ -216,20 +233,29 @@ class TransitionStep:
         else:
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
                 R, p, logits = apply_transition(self.net, fill_R, fill_p, jm, rm, self.base.fps)
-        return self.losses(R, p, logits, R_true, p_true, contacts)
+        return self.losses(R, p, logits, R_true, p_true, contacts, scored_frames(jm, rm))
 
-    def losses(self, R, p, logits, R_true, p_true, contacts) -> dict[str, torch.Tensor]:
-        """L1 terms (local 6D, global 6D, FK positions m, their velocities m/s, root m) and contact BCE."""
+    def losses(self, R, p, logits, R_true, p_true, contacts, weight=None) -> dict[str, torch.Tensor]:
+        """L1 terms (local 6D, global 6D, FK positions m, their velocities m/s, root m) and contact BCE,
+        averaged over the frames where ``weight`` (B, T) is 1 (default: every frame; a velocity counts
+        where either of its frames does)."""
         G, P = forward_kinematics(R, p, self.offsets, self.parents)
         G_t, P_t = forward_kinematics(R_true, p_true, self.offsets, self.parents)
         fps = self.base.fps
+        w = torch.ones(p.shape[:2]) if weight is None else weight.float()
+        w_vel = torch.maximum(w[:, 1:], w[:, :-1])
+
+        def mean(x: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+            per_frame = x.flatten(2).mean(-1) if x.dim() > 2 else x
+            return (per_frame * frames).sum() / frames.sum().clamp(min=1.0)
+
         return {
-            "rot": (matrix_to_sixd(R) - matrix_to_sixd(R_true)).abs().mean(),
-            "global_rot": (matrix_to_sixd(G) - matrix_to_sixd(G_t)).abs().mean(),
-            "pos": (P - P_t).abs().mean(),
-            "vel": ((P.diff(dim=1) - P_t.diff(dim=1)) * fps).abs().mean(),
-            "root": (p - p_true).abs().mean(),
-            "contact": F.binary_cross_entropy_with_logits(logits, contacts),
+            "rot": mean((matrix_to_sixd(R) - matrix_to_sixd(R_true)).abs(), w),
+            "global_rot": mean((matrix_to_sixd(G) - matrix_to_sixd(G_t)).abs(), w),
+            "pos": mean((P - P_t).abs(), w),
+            "vel": mean(((P.diff(dim=1) - P_t.diff(dim=1)) * fps).abs(), w_vel),
+            "root": mean((p - p_true).abs(), w),
+            "contact": mean(F.binary_cross_entropy_with_logits(logits, contacts, reduction="none"), w),
         }
 
     def total(self, terms: dict[str, torch.Tensor], contact: bool = True) -> torch.Tensor:
@@ -246,23 +272,28 @@ class TransitionStep:
         return sum(weights[k] * terms[k] for k in weights)
 
 
+def scored_frames(rotation_mask: torch.Tensor, root_mask: torch.Tensor) -> torch.Tensor:
+    """(B, T) float: 1 at the frames the losses score (not every rotation and the root given), else 0."""
+    return (~(rotation_mask.all(-1) & root_mask)).float()
+
+
 def evaluate(step: TransitionStep, clips: dict, windows: list[Windows], fill_only: bool = False) -> dict:
     """Mean loss terms, ``total`` and ``pose`` (the total without contacts) over fixed windows, weighted
-    by their frames."""
+    by their scored frames, and ``pose_<pattern>`` over each pattern's windows."""
     sums: dict[str, float] = {}
-    n = 0.0
+    counts: dict[str, float] = {}
     was = step.net.training
     step.net.eval()
     with torch.no_grad():
         for w in windows:
             terms = step.terms(clips, w, fill_only)
             terms["total"], terms["pose"] = step.total(terms), step.total(terms, contact=False)
-            size = float(w.root_mask.numel())
-            for k, v in terms.items():
+            size = float(scored_frames(w.rotation_mask, w.root_mask).sum())
+            for k, v in {**terms, f"pose_{w.kind}": terms["pose"]}.items():
                 sums[k] = sums.get(k, 0.0) + float(v) * size
-            n += size
+                counts[k] = counts.get(k, 0.0) + size
     step.net.train(was)
-    return {k: v / max(n, 1.0) for k, v in sums.items()}
+    return {k: v / max(counts[k], 1.0) for k, v in sums.items()}
 
 
 def learning_rate(step: int, total: int, cfg: TransitionTrainConfig) -> float:
@@ -425,7 +456,8 @@ def _evaluate_and_save(run, state, step, val_clips, val_windows, per_epoch, sums
         run.log(
             f"transition step {state.step} (epoch {row['epoch']}): train {row['train_total']:.4f} "
             f"val {val['total']:.4f} (best {state.best:.4f}); without contacts {val['pose']:.4f}, "
-            f"interpolation {fill['pose']:.4f}; {seconds:.0f}s"
+            f"interpolation {fill['pose']:.4f}; LAFAN1 windows {val.get('pose_lafan1', 0.0):.4f}, "
+            f"interpolation {fill.get('pose_lafan1', 0.0):.4f}; {seconds:.0f}s"
         )
 
 
@@ -438,6 +470,7 @@ __all__ = [
     "evaluate",
     "learning_rate",
     "sample_windows",
+    "scored_frames",
     "train_transition",
     "validation_windows",
     "window_masks",

@@ -61,9 +61,9 @@ def test_the_network_maps_per_frame_inputs_to_corrections_and_contact_logits():
         net(torch.randn(1, 129, input_channels(J)))
 
 
-def test_the_default_size_is_a_few_million_parameters():
+def test_the_default_size_trains_on_a_cpu_core():
     n = sum(p.numel() for p in TransitionModel(TransitionConfig(), 21, 4).parameters())
-    assert 2e6 < n < 5e6
+    assert 5e5 < n < 2e6
 
 
 def test_an_untrained_model_returns_the_slerp_fill(tiny_checkpoint):
