@@ -385,6 +385,55 @@ def bundle(
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 
+@app.command("add-transition")
+def add_transition_command(
+    checkpoint: Annotated[
+        Path, typer.Option(help="checkpoint to add the transition model to", exists=True, dir_okay=False)
+    ],
+    transition_ckpt: Annotated[
+        Path,
+        typer.Option(
+            "--transition",
+            help="best.safetensors of a `nemf train transition` run",
+            exists=True,
+            dir_okay=False,
+        ),
+    ],
+    out: Annotated[Path, typer.Option(help="checkpoint to write (may be the same file)")],
+    half: Annotated[
+        bool, typer.Option("--half/--full", help="store its weights as float16 (half the size)")
+    ] = False,
+    method: Annotated[
+        str | None,
+        typer.Option(help="the in-betweening method auto runs: nemf, transition or transition+nemf"),
+    ] = None,
+) -> None:
+    """Copy a trained transition model (with its training settings and metrics) into a checkpoint of the
+    same skeleton, and optionally record the in-betweening method chosen for it (what method=auto runs)."""
+    from nemf_core.model.checkpoint import add_transition, load_checkpoint, set_inbetween
+
+    with user_errors():
+        if method is not None and method not in ("nemf", "transition", "transition+nemf"):
+            raise ValueError(f"--method must be nemf, transition or transition+nemf, got {method!r}")
+        trained = load_checkpoint(transition_ckpt, parts=())
+        if trained.transition is None:
+            raise ValueError(f"{transition_ckpt} has no transition model")
+        base = load_checkpoint(checkpoint, parts=())
+        base.check_skeleton(trained.skeleton)
+        meta = trained.metadata
+        path = add_transition(
+            checkpoint,
+            trained.transition,
+            out,
+            half=half,
+            train_config=meta.get("train_config", {}).get("transition"),
+            metrics=meta.get("metrics", {}).get("transition"),
+        )
+        if method is not None:
+            set_inbetween(path, path, {"method": method})
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+
+
 @app.command("all")
 def train_all(
     data: DataOpt,

@@ -281,6 +281,15 @@ def add_transition(
     return write_safetensors(out, tensors, meta)
 
 
+def set_inbetween(checkpoint: str | Path, out: str | Path, settings: dict) -> Path:
+    """Write ``out``: ``checkpoint`` with ``settings`` merged into its ``inbetween`` metadata (the
+    in-betweening choices ``tasks.inbetween`` reads: ``method`` for ``method='auto'``, iterations, lr,
+    contact). ``out`` may be ``checkpoint``."""
+    meta = read_metadata(checkpoint)
+    meta["inbetween"] = {**meta.get("inbetween", {}), **settings}
+    return write_safetensors(out, load_file(str(checkpoint)), meta)
+
+
 def stats_to_json(stats: dict[str, np.ndarray]) -> dict[str, list]:
     """Normalization statistics as JSON lists, checked to hold every feature the networks normalize."""
     missing = [f"{n}_{s}" for n in STAT_NAMES for s in ("mean", "std") if f"{n}_{s}" not in stats]

@@ -5,10 +5,9 @@ The VAE is trained with a small KL weight (1e-5), so its encodings of real clips
 standard normal, and decoding z ~ N(0, I) gives motions that mostly stand in place. The Gaussian
 N(mean, C), the mean and covariance of the posterior means (z_l and z_g separately) over the training
 clips, draws from where real motion is on average, but not from where it is: its draws fall between
-the clips' encodings, and the decoder turns such blends into motions that barely move (0.17-0.20 m/s of
-root speed against the clips' 0.52 on the bundled model; a higher temperature makes it worse, 0.10 at
-1.5x; ``nemf bench sample``), while the encodings themselves decode to motions at 0.92x of the clips'
-speed. So a checkpoint may also hold the encodings as ``centres``: then a draw picks one at random and
+the clips' encodings, and the decoder turns such blends into motions that barely move (0.17 m/s of root
+speed against the test clips' 0.38, ``nemf bench sample``; a higher temperature makes it worse), while
+the encodings themselves decode to motions that move. So a checkpoint may also hold the encodings as ``centres``: then a draw picks one at random and
 adds Gaussian noise of the fitted covariance scaled by ``bandwidth`` (a kernel density estimate, a
 mixture of N Gaussians N(z_i, h^2 C)): near real motion, and new for h > 0. Stored in a checkpoint as the
 optional part ``latent_prior``.

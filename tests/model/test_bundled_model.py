@@ -22,12 +22,44 @@ def samples(model):
 def test_the_bundled_checkpoint_is_small_and_describes_its_data_and_license():
     assert DEFAULT_CHECKPOINT.stat().st_size < 60e6
     meta = read_metadata(DEFAULT_CHECKPOINT)
-    assert meta["parts"] == ["prior", "gmp", "keyframe_encoder", "latent_prior"]
+    assert meta["parts"] == ["prior", "gmp", "keyframe_encoder", "transition", "latent_prior"]
     assert meta["inbetween"]["iterations"] < 600  # chosen for its keyframe encoder
+    assert meta["inbetween"]["method"] in ("nemf", "transition", "transition+nemf")  # what auto runs
+    assert meta["latent_prior"]["centres"] > 1000  # sampling draws around the clips' encodings
     assert meta["data"]["name"] == "Bandai Namco Research Motion Dataset"
     assert meta["license"] == "CC-BY-NC-4.0" and "Bandai Namco Research Inc." in meta["data"]["attribution"]
     assert meta["skeleton"]["joints"][0] == "Hips" and len(meta["skeleton"]["joints"]) == 21
     assert {"prior", "gmp", "keyframe_encoder"} <= set(meta["metrics"])
+
+
+def test_samples_move_as_the_data_does(model):
+    """Drawn around the training clips' encodings, samples walk: their mean horizontal root speed is near
+    the training clips' 0.52 m/s (the Gaussian of the encodings gave 0.19, nemf bench sample)."""
+    from nemf_apps.bench.sample import root_speed
+
+    motions = sample_motions(model, count=32, seed=1)
+    speed = float(np.mean([root_speed(_root(m), m.fps, model.skeleton.up_axis) for m in motions]))
+    assert 0.3 < speed < 0.8, speed
+
+
+def _root(m):
+    import torch
+
+    return torch.from_numpy(m.to_units("m").root_positions)[None]
+
+
+def test_the_bundled_transition_model_in_betweens_the_example_keys_exactly(model):
+    from nemf_core.io import keyframes as kfio
+    from nemf_core.tasks.inbetween import inbetween
+    from tests.service.test_bundled_model import EXAMPLES
+
+    kf = kfio.load(EXAMPLES / "keyframes_walk.json", model.skeleton)
+    out = inbetween(model, kf, method="transition")
+    assert out.num_frames == kf.length and np.isfinite(out.rotations).all()
+    for i, f in enumerate(kf.frames):
+        if kf.root_mask[i]:
+            np.testing.assert_allclose(out.root_positions[f], kf.root_positions[i], atol=1e-6)
+    assert kf.root_mask.any()
 
 
 def test_samples_keep_the_hips_at_a_human_height(samples):

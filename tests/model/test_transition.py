@@ -158,6 +158,8 @@ def test_a_bundle_takes_the_transition_of_another_file(tiny_checkpoint, tmp_path
         )
 
 
-def test_the_bundled_default_checkpoint_loads_unchanged_without_a_transition():
+def test_the_bundled_default_checkpoint_loads_its_transition_model():
     model = load_checkpoint()
-    assert model.transition is None and model.keyframe_encoder is not None
+    assert model.transition is not None and model.keyframe_encoder is not None
+    assert model.transition.num_joints == model.skeleton.num_joints
+    assert model.transition.cfg == TransitionConfig()  # the bundle's is the default size

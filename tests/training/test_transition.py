@@ -153,3 +153,28 @@ def test_the_train_command_trains_and_reports_json(tiny_dataset, tiny_checkpoint
     assert load_checkpoint(tmp_path / "t" / "best.safetensors").transition.cfg.width == 16
     bad = CliRunner().invoke(app, [*args[:-8], "--set", "depth=3"])
     assert bad.exit_code != 0 and "depth" in bad.output
+
+
+def test_add_transition_copies_a_trained_model_and_records_the_chosen_method(tiny_checkpoint, tmp_path):
+    from nemf_apps.cli import app
+    from nemf_core.model.checkpoint import add_transition
+
+    base = load_checkpoint(tiny_checkpoint, parts=())
+    torch.manual_seed(3)
+    net = TransitionModel(TINY_TRANSITION, base.skeleton.num_joints, len(base.profile.contact_joints))
+    with torch.no_grad():
+        net.head.weight.normal_(0.0, 0.05)
+    trained = add_transition(tiny_checkpoint, net, tmp_path / "run.safetensors", metrics={"step": 7})
+    out = tmp_path / "bundle.safetensors"
+    args = ["train", "add-transition", "--checkpoint", str(tiny_checkpoint), "--transition", str(trained)]
+    result = CliRunner().invoke(app, [*args, "--out", str(out), "--half", "--method", "transition"])
+    assert result.exit_code == 0, result.output
+    model = load_checkpoint(out)
+    assert model.metadata["inbetween"]["method"] == "transition"
+    assert model.metadata["metrics"]["transition"]["step"] == 7
+    for k, v in net.state_dict().items():  # float16 storage: equal to its rounding
+        torch.testing.assert_close(model.transition.state_dict()[k], v.half().float())
+    bad = CliRunner().invoke(app, [*args, "--out", str(out), "--method", "sparkle"])
+    assert bad.exit_code != 0 and "--method" in bad.output
+    none = CliRunner().invoke(app, [*args[:-2], "--transition", str(tiny_checkpoint), "--out", str(out)])
+    assert none.exit_code != 0 and "no transition model" in none.output

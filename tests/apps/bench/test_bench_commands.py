@@ -110,7 +110,8 @@ def test_speed_times_whole_in_betweenings_in_both_precisions(tiny_checkpoint):
     assert anatomy is not None, r.output
     ms, mflop, at_limit, limit, calls = (float(x) for x in anatomy.groups())
     assert 0 <= at_limit < ms and limit > 0 and calls > 100  # the tiny model: well under 0.05 ms
-    assert at_limit == pytest.approx(mflop / limit, abs=0.06)  # MFLOP / (GFLOP/s) = ms, as printed
+    # MFLOP / (GFLOP/s) = ms, as printed: MFLOP and GFLOP/s to the unit, ms to a tenth
+    assert (mflop - 0.5) / (limit + 0.5) - 0.05 <= at_limit <= (mflop + 0.5) / max(limit - 0.5, 0.5) + 0.05
 
 
 @pytest.mark.parametrize(
