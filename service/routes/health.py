@@ -5,21 +5,24 @@ None needs the API key."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from service.errors import STORE_RETRY_AFTER_S
 from service.jobs.store import StoreUnavailableError
 from service.problems import Problem
-from service.state import ServiceState, StateDep
+from service.state import ServiceState, StateDep, get_state
 
 router = APIRouter(prefix="/health", tags=["health"])
 
 
 @router.get("", summary="The service is up")
-def health(state: StateDep) -> dict:
+async def health(request: Request) -> dict:
     """200 while the process answers, whatever the model and the workers do: ``model`` says whether the
     model was read (``loaded``) or not (``unavailable``, the reason in ``/health/ready``). It does no work
-    and reads no job; ``ready`` names the route that says whether jobs can run."""
+    and reads no job; ``ready`` names the route that says whether jobs can run. Like ``/health/live`` it
+    runs on the event loop, not in the request thread pool, so busy request threads (downloads, bodies
+    being parsed) never delay it."""
+    state = get_state(request)
     return {
         "status": "up",
         "model": "loaded" if state.skeleton is not None else "unavailable",
@@ -29,7 +32,7 @@ def health(state: StateDep) -> dict:
 
 
 @router.get("/live")
-def live() -> dict:
+async def live() -> dict:
     return {"status": "alive"}
 
 
