@@ -408,6 +408,8 @@ def bind(user: Skeleton, model: Skeleton, rig_map: RigMap, reference: np.ndarray
         training data's mean, ``sixd_to_matrix(stats["local_mean"][:, ROTATION])``). It settles what
         the rest directions leave free, the twist about the bone of joints with one child, as the data
         has it (module docstring, Alignments); pass it for any rig whose rest pose is not the model's.
+        ``nemf_core.tasks.rigs.binding(model, user, rig)`` passes the checkpoint's, as the tasks and the
+        service do: use it to bind a rig to a model.
     """
     if reference is not None:
         reference = np.asarray(reference, dtype=np.float64)
