@@ -486,14 +486,15 @@ def served(
     checkpoint: Path | None = None,
     threads_per_worker: int | None = None,
     ready_timeout_s: float = READY_TIMEOUT_S,
+    database: str | Path | None = None,
 ) -> Iterator[str]:
-    """Run ``nemf serve`` in a subprocess with ``workers`` workers, a queue limit and a job store in a
-    temporary folder; yields its base URL once ``/health/ready`` answers 200, stops it on exit."""
+    """Run ``nemf serve`` in a subprocess with ``workers`` workers, a queue limit and a job store
+    (``database``, default a SQLite file in a temporary folder); yields its base URL once
+    ``/health/ready`` answers 200, stops it on exit."""
     with tempfile.TemporaryDirectory(prefix="nemf-bench-service-") as tmp:
         port, log_path = free_port(), Path(tmp) / "server.log"
-        env = server_env(
-            workers, queue_limit, Path(tmp) / "jobs.sqlite3", port, checkpoint, threads_per_worker
-        )
+        store = Path(tmp) / "jobs.sqlite3" if database is None else database
+        env = server_env(workers, queue_limit, store, port, checkpoint, threads_per_worker)
         with open(log_path, "w") as log:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "nemf_apps", "serve"], env=env, stdout=log, stderr=subprocess.STDOUT

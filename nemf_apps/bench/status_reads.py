@@ -24,8 +24,6 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -37,7 +35,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from nemf_apps.bench.service_load import _stop, _wait_ready, free_port, server_env
+from nemf_apps.bench.service_load import served
 
 READY_TIMEOUT_S = 180.0
 
@@ -80,19 +78,8 @@ def seed_jobs(store, results: dict[str, dict]) -> dict[str, str]:
 @contextmanager
 def serving(database: str | Path) -> Iterator[str]:
     """``nemf serve`` (one worker) on ``database``; yields its base URL once ready, stops it after."""
-    port = free_port()
-    env = server_env(1, 64, database, port)
-    with tempfile.TemporaryDirectory(prefix="nemf-bench-status-") as tmp:
-        log_path = Path(tmp) / "server.log"
-        with open(log_path, "w") as log:
-            cmd = [sys.executable, "-m", "nemf_apps", "serve"]
-            proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
-            try:
-                url = f"http://127.0.0.1:{port}"
-                _wait_ready(url, proc, log_path, READY_TIMEOUT_S)
-                yield url
-            finally:
-                _stop(proc)
+    with served(1, 64, ready_timeout_s=READY_TIMEOUT_S, database=database) as url:
+        yield url
 
 
 @contextmanager

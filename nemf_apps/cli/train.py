@@ -411,10 +411,12 @@ def add_transition_command(
     """Copy a trained transition model (with its training settings and metrics) into a checkpoint of the
     same skeleton, and optionally record the in-betweening method chosen for it (what method=auto runs)."""
     from nemf_core.model.checkpoint import add_transition, load_checkpoint, set_inbetween
+    from nemf_core.tasks.inbetween import METHODS
 
+    chosen = [m for m in METHODS if m != "auto"]  # what auto may run
     with user_errors():
-        if method is not None and method not in ("nemf", "transition", "transition+nemf"):
-            raise ValueError(f"--method must be nemf, transition or transition+nemf, got {method!r}")
+        if method is not None and method not in chosen:
+            raise ValueError(f"--method must be one of {chosen}, got {method!r}")
         trained = load_checkpoint(transition_ckpt, parts=())
         if trained.transition is None:
             raise ValueError(f"{transition_ckpt} has no transition model")

@@ -55,10 +55,10 @@ class TransitionConfig:
     ``max_frames``: the longest window (the NeMF model's clip length), one learned position embedding
     per frame; ``key_distance_clip``: frames at which the distance-to-key inputs saturate.
     The default has 0.66 M parameters for a 21-joint skeleton, sized for an hour or two of training on
-    one core of a CPU (the products dominate a step; on the AMD EPYC AVX2 development machine a 1.3 M
-    model, 160 x 4 layers, took about 0.7 s per step of 32 LAFAN1 windows on one quiet thread, and after
-    600 steps the 0.66 M one was already x0.81 of interpolation on LAFAN1 validation windows where the
-    1.3 M one, on a mix of patterns, was still x1.0 after 1,200). No dropout: the runs this size allows
+    one core of a CPU (the products dominate a step, so its cost grows with parameters x frames; on the
+    AMD EPYC AVX2 development machine, after 600 steps the 0.66 M one was already x0.81 of interpolation
+    on LAFAN1 validation windows where a 1.3 M one, 160 x 4 layers on a mix of patterns, was still x1.0
+    after 1,200: their runs' ``val_pose_lafan1`` against ``val_fill_pose_lafan1``). No dropout: the runs this size allows
     see each clip a few hundred times at most, each in new windows.
     """
 

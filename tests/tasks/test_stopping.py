@@ -23,24 +23,12 @@ from nemf_core.tasks.inbetween import inbetween
 from nemf_core.tasks.reconstruct import reconstruct, window_starts
 from nemf_core.tasks.sample import sample_motions
 from tests.data.corpus import walker
+from tests.spies import counted
 
 
 @pytest.fixture(scope="module")
 def model(tiny_checkpoint):
     return load_checkpoint(tiny_checkpoint)
-
-
-def counted(monkeypatch, owner, name: str) -> list[int]:
-    """Replace ``owner.name`` (a function) by one that counts its calls; returns the count (a list)."""
-    calls: list[int] = []
-    real = getattr(owner, name)
-
-    def counting(*args, **kwargs):
-        calls.append(1)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(owner, name, counting)
-    return calls
 
 
 def long_keyframes(model, fps: float = 60.0):

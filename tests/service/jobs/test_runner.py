@@ -7,6 +7,7 @@ from service.jobs import runner
 from service.jobs.runner import run_job
 from service.jobs.spec import job_spec, json_source
 from tests.service.conftest import motion_doc
+from tests.spies import counted
 
 
 def test_a_reconstruct_spec_gives_one_json_motion_and_reports_progress(model):
@@ -31,26 +32,13 @@ def test_should_stop_ends_the_optimization_early_with_no_result(model):
     assert seen == [1, 2, 3]
 
 
-def _counted(monkeypatch, owner, name: str) -> list[int]:
-    """Replace ``owner.name`` by a wrapper that counts its calls; returns the count (a list)."""
-    calls: list[int] = []
-    real = getattr(owner, name)
-
-    def counting(*args, **kwargs):
-        calls.append(1)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(owner, name, counting)
-    return calls
-
-
 @pytest.mark.parametrize(
     "owner, name", [(runner, "predicted_contacts"), (json_motion, "to_dict")], ids=["contacts", "encoding"]
 )
 def test_a_stop_while_the_result_is_built_raises_before_the_next_motion(model, monkeypatch, owner, name):
     """Three samples: a stop after the first one's contacts (or its JSON document) ends the job there,
     with no result, instead of building the other two."""
-    built = _counted(monkeypatch, owner, name)
+    built = counted(monkeypatch, owner, name)
     spec = job_spec("sample", {}, {"count": 3, "seed": 1, "out_units": "m", "out_up_axis": "z"})
     with pytest.raises(TaskStopped):
         run_job(model, spec, None, lambda: len(built) >= 1)
